@@ -148,10 +148,10 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
         lams[i], Xs[i] = lam, X
     # left eigenvectors with a_r = 1: chi'^T = rows of X^-1 A^-1
     Y = np.linalg.inv(Xs)                      # Y S X = Lambda
-    XlT = np.linalg.solve(np.swapaxes(A, 1, 2), np.swapaxes(Y, 1, 2))  # (A^T)^-1 Y^T = (Y A^-1)^T
-    Xl = XlT                                   # columns chi'_r
-    a = np.einsum("nir,nij,njr->nr", Xl, A, Xs)
-    b = np.einsum("nir,nij,njr->nr", Xl, B, Xs)
+    Xl = np.linalg.solve(np.swapaxes(A, 1, 2), np.swapaxes(Y, 1, 2))  # (A^T)^-1 Y^T: columns chi'_r
+    XlT = np.swapaxes(Xl, 1, 2)
+    a = np.einsum("nrj,njr->nr", XlT @ A, Xs)
+    b = np.einsum("nrj,njr->nr", XlT @ B, Xs)
     W = np.swapaxes(Xl / a[:, None, :], 1, 2)  # rows chi'_r^T / a_r
     Pi = W @ D
     w = np.einsum("nrj,nj->nr", W, Q)

@@ -1,0 +1,94 @@
+"""Independent modal controller of section 3.2: pole-shift state feedback + feedforward.
+
+Modal equations (26): ``z_c' = Lambda_c z_c + Pi_c v_a + w_c``. Control (27):
+``v_a = F z_c + v_2``. The pole shift (29)-(30) and the feedforward (31)-(32) are solved in
+the least-squares sense with the **conjugate transpose** (ERRATA: the plain transpose makes
+the gains depend on the arbitrary phase of each eigenvector):
+
+``F = (Pi_c^H Pi_c)^-1 Pi_c^H dLambda_c``,
+``v_2 = (Pi_c^H Pi_c)^-1 Pi_c^H (-w_c + f_re)``, ``f_re = reference_fraction * w_c``.
+
+The requested poles keep each controlled mode's natural frequency ``|lambda|`` and raise
+its damping ratio to ``target_damping_ratio``. With conjugate pairs in ``z_c`` the
+voltages are real; the imaginary part is asserted to be round-off. Since ``Pi_c`` is
+``2 n_c x n_a`` (6 x 3 in the paper) the pole shift is only least-squares: the damping
+actually reached is reported from the eigenvalues of ``Lambda_c + Pi_c F``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from native_model.errors import NumericalError
+from native_model.modes import ComplexModes
+
+#: Relative size of an imaginary part that is round-off (voltages, gains): the modal
+#: matrices are accurate to ~1e-13 relative, so 1e-8 leaves margin and still catches a
+#: broken conjugate pairing (which gives O(1) imaginary parts).
+IMAG_TOL = 1e-8
+
+
+def target_poles(lam: np.ndarray, zeta: float) -> np.ndarray:
+    """Poles with the natural frequency of `lam` and damping ratio `zeta` (same sign of Im)."""
+    wn = np.abs(lam)
+    return wn * (-zeta + 1j * np.sign(lam.imag) * np.sqrt(1.0 - zeta**2))
+
+
+def least_squares_gain(Pi_c: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``(Pi_c^H Pi_c)^-1 Pi_c^H rhs`` batched over a leading axis."""
+    PH = np.conj(np.swapaxes(Pi_c, -1, -2))
+    G = PH @ Pi_c
+    if np.any(np.linalg.cond(G) > 1e12):
+        raise NumericalError("Pi_c^H Pi_c is singular: a controlled mode is uncontrollable")
+    return np.linalg.solve(G, PH @ rhs)
+
+
+def real_part_checked(x: np.ndarray, what: str) -> np.ndarray:
+    """Real part of `x` after checking its imaginary part is round-off."""
+    scale = max(np.max(np.abs(x)), 1e-300)
+    if np.max(np.abs(x.imag)) > IMAG_TOL * scale:
+        raise NumericalError(f"{what} is not real (|imag|/|x| = {np.max(np.abs(x.imag)) / scale:.2e})")
+    return x.real
+
+
+@dataclass(frozen=True)
+class ModalController:
+    """Gains per subinterval (leading axis n). ``F`` (n, n_a, 2n_c) on the modal state,
+    ``Fx`` (n, n_a, 2N) the same on the physical state ``x`` (real), ``v2`` (n, n_a)."""
+
+    n_controlled: int
+    target_damping: float
+    F: np.ndarray
+    Fx: np.ndarray
+    v2: np.ndarray
+    closed_poles: np.ndarray
+    open_poles: np.ndarray
+
+    @property
+    def achieved_damping(self) -> np.ndarray:
+        """Damping ratios reached by ``Lambda_c + Pi_c F`` (n, n_c), pair members merged."""
+        lam = self.closed_poles
+        z = -lam.real / np.abs(lam)
+        return np.sort(z, axis=1)[:, ::2]
+
+
+def design(cm: ComplexModes, n_controlled: int, target_damping: float,
+           reference_fraction: float) -> ModalController:
+    """Design the controller at every crank angle of `cm`."""
+    c = slice(0, 2 * n_controlled)
+    lam_c = cm.lam[:, c]
+    Pi_c = cm.Pi[:, c, :]
+    if np.any(np.all(np.abs(Pi_c) < 1e-300, axis=2)):
+        raise NumericalError("a controlled mode has an all-zero row in Pi_c (uncontrollable)")
+    dL = target_poles(lam_c, target_damping) - lam_c
+    F = least_squares_gain(Pi_c, dL[:, :, None] * np.eye(2 * n_controlled))
+    w_c = cm.w[:, c]
+    v2 = least_squares_gain(Pi_c, ((reference_fraction - 1.0) * w_c)[:, :, None])[..., 0]
+    v2 = real_part_checked(v2, "feedforward voltage v2")
+    # physical-state gain: z_c = W_c x with W_c rows chi'_r^T A / a_r
+    Wc = np.swapaxes(cm.Xl[:, :, c] / cm.a[:, None, c], 1, 2) @ cm.A
+    Fx = real_part_checked(F @ Wc, "state feedback gain F W_c")
+    closed = np.linalg.eigvals(lam_c[:, :, None] * np.eye(2 * n_controlled) + Pi_c @ F)
+    return ModalController(n_controlled, target_damping, F, Fx, v2, closed, lam_c)
