@@ -25,10 +25,11 @@ multipliers are the eigenvalues of ``Phi`` (stable iff all ``|mu| < 1``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
+from scipy.optimize import linear_sum_assignment
 
 from native_model.assembly import LinkageModel, assemble, point_displacement
 from native_model.control import ModalController, design
@@ -63,6 +64,8 @@ class CyclePropagators:
     out_dq: np.ndarray
     modes: ComplexModes
     controller: ModalController | None
+    Ssys: np.ndarray
+    Ainv_D: np.ndarray
 
 
 def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
@@ -138,7 +141,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         Xb = np.concatenate([Xr, Xr[:1]], axis=0)
         out_q, out_dq = Xb[:, N:, :], Xb[:, :N, :]
     return CyclePropagators(path, S, dt, Phi, gQ, GD, Phi_cl, g_cl, Fy, v2, project,
-                            out_q, out_dq, cm, ctrl)
+                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D)
 
 
 @dataclass(frozen=True)
@@ -263,25 +266,37 @@ def steady_state(prop: CyclePropagators, controlled: bool = False) -> SteadyStat
         raise NumericalError(f"the {'closed' if controlled else 'open'} loop is unstable: "
                              f"largest Floquet multiplier |mu| = {np.max(np.abs(mu)):.6f}")
     y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
-    resp = _march_from_modal_start(prop, y0, controlled)
+    resp = _one_cycle_from(prop, y0, controlled)
     return SteadyState(y0, mu, resp)
 
 
-def _march_from_modal_start(prop, y0, controlled):
+def _one_cycle_from(prop, y0, controlled):
     """One cycle from state y0 of the propagated kind (physical or modal), no saturation."""
     if prop.path == "full":
-        p = prop if controlled else _without_control(prop)
+        p = prop if controlled else without_control(prop)
         return march(p, 1, None, y0=y0)
     # modal: y0 is already modal at subinterval 0; reconstruct the physical state there
     x0 = (prop.modes.X[0][:, : y0.shape[0]] @ y0).real
-    p = prop if controlled else _without_control(prop)
+    p = prop if controlled else without_control(prop)
     return march(p, 1, None, y0=x0)
 
 
-def _without_control(prop: CyclePropagators) -> CyclePropagators:
-    from dataclasses import replace
-
+def without_control(prop: CyclePropagators) -> CyclePropagators:
+    """The same propagators with the control law removed (the open loop)."""
     return replace(prop, Phi_cl=None, g_cl=None, Fy=None, v2=None)
+
+
+def closed_loop_poles(prop: CyclePropagators) -> np.ndarray:
+    """Eigenvalues of the full physical closed loop ``-A^-1 B + A^-1 D F_x`` per subinterval,
+    ordered like the open-loop modes (optimal assignment by eigenvalue distance), (S, 2N)."""
+    if prop.controller is None:
+        raise InputError("closed_loop_poles needs propagators built with control")
+    lam_cl = np.linalg.eigvals(prop.Ssys + prop.Ainv_D @ prop.controller.Fx)
+    out = np.empty_like(lam_cl)
+    for k in range(lam_cl.shape[0]):
+        r, c = linear_sum_assignment(np.abs(prop.modes.lam[k][:, None] - lam_cl[k][None, :]))
+        out[k, r] = lam_cl[k, c]
+    return out
 
 
 def coupler_midpoint_operator(model: LinkageModel, angles: np.ndarray) -> np.ndarray:
