@@ -339,6 +339,11 @@ def _ev(f, *args):
     return np.array(f(*args), dtype=float)
 
 
+def _col(f, *args):
+    """A vector-valued Function's value as a flat array."""
+    return _ev(f, *args).reshape(-1)
+
+
 def compose(el: AppendixElement, theta, dtheta, ddtheta, ddX0, ddY0):
     """``Mbar, Cbar, Kbar, Pbar, d_a, G_a, d_s`` of eq. (13)/(14)/(15) as Appendix A sums them.
 
@@ -460,3 +465,73 @@ def sensor_terms() -> ca.Function:
 
 #: The Functions that ``flexlink codegen`` turns into NumPy code, in file order.
 GENERATED = (segment_terms, end_mass_terms, actuator_terms, sensor_terms)
+
+
+# --- the matrix form (8) of the kinetic energy ---------------------------------------------
+#: Misprints of eq. (8) (name -> printed form); see ``paper/ERRATA.md``.
+ERRATA_EQ8 = {
+    "eq8_D23_velocity": "theta' delta^T (D2 + D3) (printed) instead of theta' ddelta^T (D2 + D3)",
+    "eq8b_moment_density": "1/2 rho I (x2^2 - x1^2) (printed) instead of 1/2 rho A (x2^2 - x1^2)",
+    "eq8c_half_mR_L": "1/2 m_R L theta' (...) (printed) instead of m_R L theta' (...)",
+    "eq8c_M_I": "ddelta^T (M_c + M_1) ddelta: M_1 undefined for the end masses, read as absent",
+    "eq8c_delta_velocity": "ddelta (printed) instead of delta in theta'^2 delta^T M_c delta, "
+    "theta' ddelta^T b_c delta, dX0 theta' delta^T B4, dY0 theta' delta^T B3, theta'^2 delta^T D5",
+}
+
+
+def kinetic_energy_eq8(el: AppendixElement, delta, ddelta, theta, dtheta, dX0, dY0,
+                       printed=frozenset()) -> float:
+    """Kinetic energy of the element in the matrix form (8a)-(8c), errata applied.
+
+    Parameters
+    ----------
+    el : AppendixElement
+        The element (its ``printed`` set is ignored here; use `printed`).
+    delta, ddelta : array_like, shape (6,)
+        Nodal displacements and velocities.
+    theta, dtheta, dX0, dY0 : float
+        Rigid motion of the element frame.
+    printed : set of str
+        Names of :data:`ERRATA_EQ8` to take as printed.
+
+    Returns
+    -------
+    float
+        ``T = T_b + sum T_a + sum T_s + T_c``.
+    """
+    unknown = set(printed) - set(ERRATA_EQ8)
+    if unknown:
+        raise ValueError(f"unknown eq. (8) errata {sorted(unknown)}")
+    pr = set(printed).__contains__
+    d, dd = np.asarray(delta, float).reshape(6), np.asarray(ddelta, float).reshape(6)
+    L = el.L
+    mL, mR, IL, IR = el.masses
+    c, s = np.cos(theta), np.sin(theta)
+    cross = dtheta * (dY0 * c - dX0 * s)
+    v2 = dX0**2 + dY0**2
+    layers = [el.beam] + [a.layer for a in el.actuators] + [z.layer() for z in el.sensors]
+    T = 0.0
+    for ly in layers:
+        x1, x2 = ly.x1, ly.x2
+        moment = (ly.rhoI if pr("eq8b_moment_density") else ly.rhoA) * (x2**2 - x1**2)
+        T += 0.5 * ly.rhoA * (x2 - x1) * v2
+        T += 0.5 * (ly.rhoI * (x2 - x1) + ly.rhoA * (x2**3 - x1**3) / 3) * dtheta**2
+        T += 0.5 * moment * cross
+        M = _ev(M1(), L, x1, x2, ly.rhoA) + _ev(M2(), L, x1, x2, ly.rhoI)
+        B1v, B2v = _col(B1(), L, x1, x2, ly.rhoA, theta), _col(B2(), L, x1, x2, ly.rhoA, theta)
+        D1v = _col(D1(), L, x1, x2, ly.rhoA)
+        D23 = _col(D2(), L, x1, x2, ly.rhoA) + _col(D3(), L, x1, x2, ly.rhoI)
+        T += 0.5 * dd @ M @ dd + 0.5 * dtheta**2 * d @ M @ d + dtheta * dd @ _ev(b(), L, x1, x2, ly.rhoA) @ d
+        T += -dX0 * dtheta * d @ B1v + dY0 * dtheta * d @ B2v + dX0 * dd @ B2v + dY0 * dd @ B1v
+        T += dtheta**2 * d @ D1v + dtheta * (d if pr("eq8_D23_velocity") else dd) @ D23
+    # concentrated masses, eq. (8c)
+    x = dd if pr("eq8c_delta_velocity") else d
+    Mc, MI, bc = _ev(M_c(), mL, mR), _ev(M_I(), IL, IR), _ev(b_c(), mL, mR)
+    B3v, B4v = _col(B3(), mL, mR, theta), _col(B4(), mL, mR, theta)
+    T += 0.5 * (mL + mR) * v2 + 0.5 * (IL + IR + mR * L**2) * dtheta**2
+    T += (0.5 if pr("eq8c_half_mR_L") else 1.0) * mR * L * cross
+    T += 0.5 * dd @ (Mc + (0 if pr("eq8c_M_I") else MI)) @ dd + 0.5 * dtheta**2 * x @ Mc @ x
+    T += dtheta * dd @ bc @ x - dX0 * dtheta * x @ B4v + dY0 * dtheta * x @ B3v
+    T += dX0 * dd @ B3v + dY0 * dd @ B4v + dtheta**2 * x @ _col(D5(), L, mR)
+    T += dtheta * dd @ _col(D4(), L, mR, IL, IR)
+    return float(T)

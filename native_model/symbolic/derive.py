@@ -74,41 +74,8 @@ def _check_poling(poling):
         raise ValueError(f"poling must be one of {POLINGS}, got {poling!r}")
 
 
-def element_oracle(
-    n_segments: int = 1,
-    actuator_poling: str = "reverse",
-    sensor_poling: str = "reverse",
-    actuator_term: str = "corrected",
-) -> ca.Function:
-    """CasADi Function of the element equation (13) and sensor output (15) from T and W.
-
-    Parameters
-    ----------
-    n_segments : int
-        Number of uniform segments (the beam and each layer pair are segments).
-    actuator_poling, sensor_poling : {"reverse", "same"}
-        Poling of the one actuator and the one sensor pair.
-    actuator_term : {"corrected", "printed"}
-        ``"corrected"``: the actuator term of eq. (9) is ``(e31/h) dv eps_x`` (ERRATA);
-        ``"printed"``: ``(e31/h) dv`` as printed (kept only for the erratum test).
-
-    Returns
-    -------
-    casadi.Function
-        Inputs ``L``, ``seg`` (6 x n_segments, rows :data:`SEGMENT_FIELDS`), ``masses``
-        (:data:`MASS_FIELDS`), ``act`` (:data:`ACTUATOR_FIELDS`), ``sen``
-        (:data:`SENSOR_FIELDS`) and the rigid motion :data:`MOTION_FIELDS`. Outputs
-        ``M, C, K`` (6x6), ``P`` (6x1), ``d_a`` (1x6), ``G_a`` (1x1), ``d_s`` (1x6).
-
-    Notes
-    -----
-    Lagrange's equation is applied as ``R = d/dt(dT/d ddelta) - dT/d delta + dW/d delta``,
-    the time derivative taken with ``jtimes`` over the state
-    ``(delta, ddelta, X0, Y0, theta, dX0, dY0, dtheta)`` with rates
-    ``(ddelta, dddelta, dX0, dY0, dtheta, ddX0, ddY0, ddtheta)``. Then ``M = dR/d dddelta``,
-    ``C = dR/d ddelta``, ``K = dR/d delta``, ``P = -R(delta = ddelta = dddelta = 0, v = 0)``,
-    ``d_a^T = dR/dv``, ``G_a = -d^2 W/dv^2``, ``d_s = d v_s/d delta``.
-    """
+def _energies(n_segments, actuator_poling, sensor_poling, actuator_term):
+    """Symbols and the symbolic T, W and sensor voltage of one element (see :func:`element_oracle`)."""
     _check_poling(actuator_poling)
     _check_poling(sensor_poling)
     if actuator_term not in ("corrected", "printed"):
@@ -120,7 +87,7 @@ def element_oracle(
     act = sym("act", len(ACTUATOR_FIELDS))
     sen = sym("sen", len(SENSOR_FIELDS))
     motion = {name: sym(name) for name in MOTION_FIELDS}
-    th, dth, ddth = motion["theta"], motion["dtheta"], motion["ddtheta"]
+    th, dth = motion["theta"], motion["dtheta"]
     q, qd, qdd = sym("delta", 6), sym("ddelta", 6), sym("dddelta", 6)
     X0, Y0 = sym("X0"), sym("Y0")
     va = sym("v_a")
@@ -179,6 +146,51 @@ def element_oracle(
     capacitance = 2 * xi_s * b_s * z["L_s"] / z["h"]
     v_s = charge / capacitance
 
+    return {
+        "L": L, "seg": seg, "masses": masses, "act": act, "sen": sen, "motion": motion,
+        "q": q, "qd": qd, "qdd": qdd, "X0": X0, "Y0": Y0, "va": va, "T": T, "W": W, "v_s": v_s,
+    }
+
+
+def element_oracle(
+    n_segments: int = 1,
+    actuator_poling: str = "reverse",
+    sensor_poling: str = "reverse",
+    actuator_term: str = "corrected",
+) -> ca.Function:
+    """CasADi Function of the element equation (13) and sensor output (15) from T and W.
+
+    Parameters
+    ----------
+    n_segments : int
+        Number of uniform segments (the beam and each layer pair are segments).
+    actuator_poling, sensor_poling : {"reverse", "same"}
+        Poling of the one actuator and the one sensor pair.
+    actuator_term : {"corrected", "printed"}
+        ``"corrected"``: the actuator term of eq. (9) is ``(e31/h) dv eps_x`` (ERRATA);
+        ``"printed"``: ``(e31/h) dv`` as printed (kept only for the erratum test).
+
+    Returns
+    -------
+    casadi.Function
+        Inputs ``L``, ``seg`` (6 x n_segments, rows :data:`SEGMENT_FIELDS`), ``masses``
+        (:data:`MASS_FIELDS`), ``act`` (:data:`ACTUATOR_FIELDS`), ``sen``
+        (:data:`SENSOR_FIELDS`) and the rigid motion :data:`MOTION_FIELDS`. Outputs
+        ``M, C, K`` (6x6), ``P`` (6x1), ``d_a`` (1x6), ``G_a`` (1x1), ``d_s`` (1x6).
+
+    Notes
+    -----
+    Lagrange's equation is applied as ``R = d/dt(dT/d ddelta) - dT/d delta + dW/d delta``,
+    the time derivative taken with ``jtimes`` over the state
+    ``(delta, ddelta, X0, Y0, theta, dX0, dY0, dtheta)`` with rates
+    ``(ddelta, dddelta, dX0, dY0, dtheta, ddX0, ddY0, ddtheta)``. Then ``M = dR/d dddelta``,
+    ``C = dR/d ddelta``, ``K = dR/d delta``, ``P = -R(delta = ddelta = dddelta = 0, v = 0)``,
+    ``d_a^T = dR/dv``, ``G_a = -d^2 W/dv^2``, ``d_s = d v_s/d delta``.
+    """
+    e = _energies(n_segments, actuator_poling, sensor_poling, actuator_term)
+    q, qd, qdd, va, T, W, v_s = (e[k] for k in ("q", "qd", "qdd", "va", "T", "W", "v_s"))
+    motion, X0, Y0 = e["motion"], e["X0"], e["Y0"]
+    th, dth, ddth = motion["theta"], motion["dtheta"], motion["ddtheta"]
     # Lagrange's equation (11)
     state = ca.vertcat(q, qd, X0, Y0, th, motion["dX0"], motion["dY0"], dth)
     rate = ca.vertcat(qd, qdd, motion["dX0"], motion["dY0"], dth, motion["ddX0"], motion["ddY0"], ddth)
@@ -199,8 +211,37 @@ def element_oracle(
     for key in ("M", "C", "K", "d_a", "G_a", "d_s"):
         outputs[key] = ca.substitute(outputs[key], flat, ca.DM.zeros(19))
     names_in = ["L", "seg", "masses", "act", "sen", *MOTION_FIELDS]
-    args_in = [L, seg, masses, act, sen, *(motion[n] for n in MOTION_FIELDS)]
+    args_in = [e["L"], e["seg"], e["masses"], e["act"], e["sen"], *(motion[n] for n in MOTION_FIELDS)]
     return ca.Function(
         "element_oracle", args_in, [ca.densify(v) for v in outputs.values()],
         names_in, list(outputs),
     )
+
+
+def energy_function(
+    n_segments: int = 1,
+    actuator_poling: str = "reverse",
+    sensor_poling: str = "reverse",
+) -> ca.Function:
+    """The element's kinetic and potential energy and sensor voltage as a CasADi Function.
+
+    Parameters
+    ----------
+    n_segments : int
+        Number of uniform segments.
+    actuator_poling, sensor_poling : {"reverse", "same"}
+        Poling of the one actuator and the one sensor pair.
+
+    Returns
+    -------
+    casadi.Function
+        Inputs ``L, seg, masses, act, sen`` (as :func:`element_oracle`), ``delta``,
+        ``ddelta`` (6), ``theta, dtheta, dX0, dY0, v_a``; outputs ``T``, ``W``, ``v_s``.
+        Used to check the matrix form (8) of T term by term.
+    """
+    e = _energies(n_segments, actuator_poling, sensor_poling, "corrected")
+    m = e["motion"]
+    names = ["L", "seg", "masses", "act", "sen", "delta", "ddelta", "theta", "dtheta", "dX0", "dY0", "v_a"]
+    args = [e["L"], e["seg"], e["masses"], e["act"], e["sen"], e["q"], e["qd"], m["theta"],
+            m["dtheta"], m["dX0"], m["dY0"], e["va"]]
+    return ca.Function("element_energy", args, [e["T"], e["W"], e["v_s"]], names, ["T", "W", "v_s"])

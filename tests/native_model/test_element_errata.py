@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from native_model.symbolic import appendix as ap
-from native_model.symbolic.derive import element_oracle
+from native_model.symbolic.derive import element_oracle, energy_function
 from native_model.symbolic.sample import random_element, random_motion
 
 QUANTITIES = ("M", "C", "K", "P", "d_a", "G_a", "d_s")
@@ -104,3 +104,44 @@ def test_unknown_erratum_is_rejected():
 def test_oracle_rejects_bad_poling():
     with pytest.raises(ValueError, match="poling"):
         element_oracle(1, actuator_poling="sideways")
+
+
+# --- eq. (8): the matrix form of T, and eq. (10): the matrix form of W ----------------------
+@functools.lru_cache(maxsize=None)
+def _energy():
+    return energy_function(3)
+
+
+def _energy_case(seed):
+    rng = np.random.default_rng(seed)
+    el, mot = random_element(rng), random_motion(rng)
+    d, dd, v = rng.uniform(-1, 1, 6), rng.uniform(-1, 1, 6), float(rng.uniform(0.5, 1.5))
+    rigid = {k: mot[k] for k in ("theta", "dtheta", "dX0", "dY0")}
+    ref = _energy()(**el.oracle_inputs(), delta=d, ddelta=dd, v_a=v, **rigid)
+    return el, d, dd, v, rigid, {k: float(ref[k]) for k in ("T", "W")}
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_eq8_matrix_form_equals_kinetic_energy(seed):
+    """T of eqs. (8a)-(8c), errata applied, equals the exact T (eqs. 6-7) at random states."""
+    el, d, dd, _, rigid, ref = _energy_case(seed)
+    T = ap.kinetic_energy_eq8(el.appendix(), d, dd, **rigid)
+    assert abs(T - ref["T"]) < AGREE * abs(ref["T"])
+
+
+@pytest.mark.parametrize("name", sorted(ap.ERRATA_EQ8))
+def test_eq8_printed_form_disagrees(name):
+    el, d, dd, _, rigid, ref = _energy_case(23)
+    T = ap.kinetic_energy_eq8(el.appendix(), d, dd, printed={name}, **rigid)
+    assert abs(T - ref["T"]) > DISAGREE * abs(ref["T"])
+
+
+def test_eq10_matrix_form_equals_potential_energy():
+    """W = 1/2 delta^T K delta + v d_a delta - 1/2 G_a v^2 (eq. 10 with delta, not its rate),
+    with K, d_a, G_a of Appendix A (Kbar at zero rotation rate is the structural K)."""
+    el, d, dd, v, rigid, ref = _energy_case(24)
+    _, _, K, _, da, Ga, _ = ap.compose(el.appendix(), rigid["theta"], 0.0, 0.0, 0.0, 0.0)
+    W = 0.5 * d @ K @ d + v * (da @ d).item() - 0.5 * Ga.item() * v**2
+    assert abs(W - ref["W"]) < AGREE * abs(ref["W"])
+    W_printed = 0.5 * dd @ K @ dd + v * (da @ dd).item() - 0.5 * Ga.item() * v**2
+    assert abs(W_printed - ref["W"]) > DISAGREE * abs(ref["W"])
