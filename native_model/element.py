@@ -168,19 +168,102 @@ def _columns(items, names):
     return [np.array([float(getattr(it, n)) for it in items]) for n in names]
 
 
-def _check_spans(L, items, what):
-    for k, it in enumerate(items):
-        if not (0.0 <= it.x1 < it.x2 <= L * (1.0 + 1e-12)):
-            raise ValueError(f"{what}[{k}]: need 0 <= x1 < x2 <= L = {L}, got [{it.x1}, {it.x2}]")
+#: Relative slack on ``x2 <= L``: a span end computed as a difference of stations may exceed
+#: ``L`` by rounding (a few ulps); anything beyond this is an input error.
+_SPAN_SLACK = 1e-12
 
 
-def _poled(rows_same, rows_reverse, couplings, what):
-    rows = np.zeros((len(couplings), 6))
-    for k, c in enumerate(couplings):
-        if c.poling not in POLINGS:
-            raise ValueError(f"{what}[{k}]: poling must be one of {POLINGS}, got {c.poling!r}")
-        rows[k] = rows_reverse[k] if c.poling == "reverse" else rows_same[k]
-    return rows
+def _validated(L, segments, masses, actuators, sensors, where=""):
+    L = float(L)
+    if not L > 0.0:
+        raise ValueError(f"{where}element length must be positive, got {L}")
+    segments, actuators, sensors = tuple(segments), tuple(actuators), tuple(sensors)
+    if not segments:
+        raise ValueError(f"{where}an element needs at least one segment")
+    for what, items in (("segments", segments), ("actuators", actuators), ("sensors", sensors)):
+        for k, it in enumerate(items):
+            if not (0.0 <= it.x1 < it.x2 <= L * (1.0 + _SPAN_SLACK)):
+                raise ValueError(f"{where}{what}[{k}]: need 0 <= x1 < x2 <= L = {L}, "
+                                 f"got [{it.x1}, {it.x2}]")
+    for what, items in (("actuators", actuators), ("sensors", sensors)):
+        for k, c in enumerate(items):
+            if c.poling not in POLINGS:
+                raise ValueError(f"{where}{what}[{k}]: poling must be one of {POLINGS}, got {c.poling!r}")
+    for k, c in enumerate(sensors):
+        if not (c.patch_length > 0.0 and c.permittivity > 0.0):
+            raise ValueError(f"{where}sensors[{k}]: patch_length and permittivity must be positive")
+    return L, segments, masses, actuators, sensors
+
+
+def _piezo_rows(Ls, groups, generated, names):
+    """``(rows, extra)`` of all couplings of all elements, one generated call; split per element."""
+    flat = [c for g in groups for c in g]
+    counts = [len(g) for g in groups]
+    if not flat:
+        return [np.zeros((0, 6)) for _ in groups], [np.zeros(0) for _ in groups]
+    L_each = np.repeat(Ls, counts)
+    out = generated(L_each, *_columns(flat, names))
+    reverse = np.array([c.poling == "reverse" for c in flat])
+    rows = np.where(reverse[:, None], out[1], out[0])
+    cuts = np.cumsum(counts)[:-1]
+    extra = out[2] if len(out) > 2 else np.zeros(len(flat))
+    return np.split(rows, cuts), np.split(np.asarray(extra, float), cuts)
+
+
+def element_constants_many(elements) -> list[ElementConstants]:
+    """:func:`element_constants` for many elements in one vectorised pass.
+
+    The generated code costs about the same for one segment as for a thousand (its run time
+    is NumPy's per-operation overhead), so a mesh is best evaluated in one call.
+
+    Parameters
+    ----------
+    elements : sequence of tuple
+        Each ``(L, segments, masses, actuators, sensors)`` as the arguments of
+        :func:`element_constants` (``masses``, ``actuators``, ``sensors`` may be omitted).
+
+    Returns
+    -------
+    list of ElementConstants
+        In the order of `elements`.
+
+    Raises
+    ------
+    ValueError
+        As :func:`element_constants`, naming the element.
+    """
+    defaults = (EndMasses(), (), ())
+    items = []
+    for i, el in enumerate(elements):
+        el = tuple(el)
+        if not 2 <= len(el) <= 5:
+            raise ValueError(f"element {i}: need (L, segments[, masses, actuators, sensors])")
+        items.append(_validated(*(el + defaults[len(el) - 2:]), where=f"element {i}: "))
+    if not items:
+        return []
+    Ls = np.array([it[0] for it in items])
+    segs = [s for it in items for s in it[1]]
+    counts = [len(it[1]) for it in items]
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    seg_out = _terms.segment_terms(np.repeat(Ls, counts),
+                                   *_columns(segs, ("x1", "x2", "rhoA", "rhoI", "EA", "EI")))
+    M, G, K, P_x, P_y, P_cf, P_tan = (np.add.reduceat(a, starts, axis=0) for a in seg_out)
+    mass_cols = _columns([it[2] for it in items], ("m_left", "m_right", "I_left", "I_right"))
+    Mm, Mm_spin, Gm, Pxm, Pym, Pcfm, Ptanm = _terms.end_mass_terms(Ls, *mass_cols)
+    names = ("x1", "x2", "e31", "area", "thickness", "y_inner", "y_outer")
+    d_a, G_a = _piezo_rows(Ls, [it[3] for it in items], _terms.actuator_terms,
+                           names + ("permittivity",))
+    d_s, _ = _piezo_rows(Ls, [it[4] for it in items], _terms.sensor_terms,
+                         ("x1", "x2", "patch_length", "e31", "thickness", "y_inner", "y_outer",
+                          "permittivity"))
+    return [
+        ElementConstants(
+            L=float(Ls[e]), M=M[e] + Mm[e], M_spin=M[e] + Mm_spin[e], G=G[e] + Gm[e], K=K[e],
+            P_x=P_x[e] + Pxm[e], P_y=P_y[e] + Pym[e], P_cf=P_cf[e] + Pcfm[e],
+            P_tan=P_tan[e] + Ptanm[e], d_a=d_a[e], d_s=d_s[e], G_a=G_a[e],
+        )
+        for e in range(len(items))
+    ]
 
 
 def element_constants(L, segments, masses=EndMasses(), actuators=(), sensors=()) -> ElementConstants:
@@ -206,44 +289,13 @@ def element_constants(L, segments, masses=EndMasses(), actuators=(), sensors=())
     ValueError
         Non-positive ``L``, no segment, a span outside ``[0, L]``, a bad poling, or a sensor
         without positive ``patch_length`` and ``permittivity``.
+
+    See Also
+    --------
+    element_constants_many : the same for a whole mesh in one vectorised pass (faster).
     """
-    L = float(L)
-    if not L > 0.0:
-        raise ValueError(f"element length must be positive, got {L}")
-    segments, actuators, sensors = tuple(segments), tuple(actuators), tuple(sensors)
-    if not segments:
-        raise ValueError("an element needs at least one segment")
-    _check_spans(L, segments, "segments")
-    _check_spans(L, actuators, "actuators")
-    _check_spans(L, sensors, "sensors")
-    for k, s in enumerate(sensors):
-        if not (s.patch_length > 0.0 and s.permittivity > 0.0):
-            raise ValueError(f"sensors[{k}]: patch_length and permittivity must be positive")
-
-    cols = _columns(segments, ("x1", "x2", "rhoA", "rhoI", "EA", "EI"))
-    M, G, K, P_x, P_y, P_cf, P_tan = (a.sum(axis=0) for a in _terms.segment_terms(L, *cols))
-    m = masses
-    Mm, Mm_spin, Gm, Pxm, Pym, Pcfm, Ptanm = _terms.end_mass_terms(
-        L, m.m_left, m.m_right, m.I_left, m.I_right)
-
-    names = ("x1", "x2", "e31", "area", "thickness", "y_inner", "y_outer")
-    if actuators:
-        cols_a = _columns(actuators, names + ("permittivity",))
-        d_same, d_rev, G_a = _terms.actuator_terms(L, *cols_a)
-        d_a = _poled(d_same, d_rev, actuators, "actuators")
-    else:
-        d_a, G_a = np.zeros((0, 6)), np.zeros(0)
-    if sensors:
-        c = _columns(sensors, ("x1", "x2", "patch_length", "e31", "thickness", "y_inner",
-                               "y_outer", "permittivity"))
-        d_same, d_rev = _terms.sensor_terms(L, *c)
-        d_s = _poled(d_same, d_rev, sensors, "sensors")
-    else:
-        d_s = np.zeros((0, 6))
-    return ElementConstants(
-        L=L, M=M + Mm, M_spin=M + Mm_spin, G=G + Gm, K=K, P_x=P_x + Pxm, P_y=P_y + Pym,
-        P_cf=P_cf + Pcfm, P_tan=P_tan + Ptanm, d_a=d_a, d_s=d_s, G_a=np.asarray(G_a, float),
-    )
+    L, segments, masses, actuators, sensors = _validated(L, segments, masses, actuators, sensors)
+    return element_constants_many([(L, segments, masses, actuators, sensors)])[0]
 
 
 def local_matrices(const: ElementConstants, theta, dtheta, ddtheta, ddX0, ddY0):

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from native_model.element import element_constants, local_matrices
+from native_model.element import element_constants, element_constants_many, local_matrices
 from native_model.symbolic.sample import random_element
 
 #: Mesh size of the paper's linkage (2 + 4 + 4 elements) and subintervals per cycle.
@@ -41,7 +41,8 @@ def bench(repeats: int = 21, seed: int = 0) -> dict:
     Returns
     -------
     dict
-        ``element_constants_10`` (all 10 elements), ``local_matrices_10x360`` (all 10
+        ``element_constants_10`` (all 10 elements, one call each), ``element_constants_many_10``
+        (all 10 in one batched call), ``local_matrices_10x360`` (all 10
         elements, one batched call each over 360 states).
     """
     rng = np.random.default_rng(seed)
@@ -50,6 +51,7 @@ def bench(repeats: int = 21, seed: int = 0) -> dict:
     states = [rng.uniform(-1, 1, N_STATES) for _ in range(5)]
     return {
         "element_constants_10": _median_time(lambda: [element_constants(*a) for a in elements], repeats),
+        "element_constants_many_10": _median_time(lambda: element_constants_many(elements), repeats),
         "local_matrices_10x360": _median_time(lambda: [local_matrices(c, *states) for c in consts], repeats),
     }
 

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from native_model.element import (
-    EndMasses, PiezoCoupling, Segment, element_constants, local_matrices,
+    EndMasses, PiezoCoupling, Segment, element_constants, element_constants_many, local_matrices,
 )
+from native_model.symbolic.sample import random_element
 
 RTOL = 1e-12
 P = np.polynomial.Polynomial
@@ -275,3 +276,18 @@ def test_bad_input_raises(kwargs, match):
     args = {"L": 1.0, "segments": [Segment(0.0, 1.0, 1, 1, 1, 1)]} | kwargs
     with pytest.raises(ValueError, match=match):
         element_constants(**args)
+
+
+def test_many_elements_in_one_pass_equal_one_by_one(rng):
+    """The batched evaluation is the same arithmetic per entry: equal to the last bit."""
+    elements = [random_element(rng, p, q).runtime_args()
+                for p, q in (("reverse", "same"), ("same", "reverse"), ("reverse", "reverse"))]
+    elements.append((1.0, [Segment(0.0, 1.0, 1, 1, 1, 1)]))  # defaults for the rest
+    many = element_constants_many(elements)
+    for args, got in zip(elements, many):
+        one = element_constants(*args)
+        for name in ("M", "M_spin", "G", "K", "P_x", "P_y", "P_cf", "P_tan", "d_a", "d_s", "G_a"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(one, name), err_msg=name)
+    assert element_constants_many([]) == []
+    with pytest.raises(ValueError, match="element 1: "):
+        element_constants_many([elements[0], (0.0, [Segment(0.0, 1.0, 1, 1, 1, 1)])])
