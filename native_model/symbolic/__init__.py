@@ -15,6 +15,8 @@ appendix
     with the printed variants kept for the erratum tests.
 codegen
     Generation of the pure-NumPy module in :mod:`native_model._generated` and its check.
+sample
+    Random test elements fed identically to the oracle, the appendix form and the runtime.
 bench
     A small timing helper for the runtime element API.
 """

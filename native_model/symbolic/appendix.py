@@ -11,6 +11,9 @@ energy-derived oracle (:mod:`.derive`) and the corrected one agrees.
 Index sets (zero-based): axial ``{0, 3}`` (paper's 1, 4), transverse ``{1, 2, 4, 5}``
 (paper's 2, 3, 5, 6). ``phi_i`` is the shape function of DOF ``i`` (eq. 1).
 
+:func:`kinetic_energy_eq8` evaluates the matrix form (8) of T (errata of eq. 8 applied,
+printed forms in :data:`ERRATA_EQ8`) for the check against the exact kinetic energy.
+
 The functions :func:`segment_terms`, :func:`end_mass_terms`, :func:`actuator_terms` and
 :func:`sensor_terms` regroup the same matrices into the motion-independent constants the
 runtime needs; they are what ``flexlink codegen`` turns into NumPy code.
