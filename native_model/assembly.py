@@ -200,6 +200,55 @@ def stiffness_damping_coefficient(model: LinkageModel, ratio: float) -> float:
     return 2.0 * ratio / w1
 
 
+@dataclass(frozen=True)
+class ElementBlocks:
+    """Element matrices in the fixed frame (eq. 17-18), (n, n_e, 6, 6) and (n, n_e, 6);
+    ``d_a``/``d_s`` per element, lists of (n, 6, n_a_local) / (n, n_s_local, 6)."""
+
+    M: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    K_structural: np.ndarray
+    P: np.ndarray
+    d_a: list
+    d_s: list
+
+
+def element_blocks(model: LinkageModel, crank_angle: np.ndarray, omega: float,
+                   beta: float = 0.0) -> ElementBlocks:
+    """The one element loop: local matrices at the rigid motion, transformed by eq. (17)-(18).
+
+    ``beta`` adds stiffness-proportional damping ``beta * K`` to ``Cbar`` in the element
+    frame (so it transforms like ``Cbar``).
+    """
+    th1 = crank_angle
+    n, ne = th1.shape[0], len(model.mesh.elements)
+    Me, Ce, Ke, Ks = (np.empty((n, ne, 6, 6)) for _ in range(4))
+    Pe = np.empty((n, ne, 6))
+    da, ds = [], []
+    rot = {}
+    for e, (el, const) in enumerate(zip(model.mesh.elements, model.constants)):
+        fr = model.fourbar.frame(el.link, el.s0, th1, omega)
+        Mb, Cb, Kb, Pb = local_matrices(const, fr.theta, fr.dtheta, fr.ddtheta, fr.ddX0, fr.ddY0)
+        if beta:
+            Cb = Cb + beta * const.K
+        if el.link not in rot:  # R depends only on the link angle: once per link
+            d1 = rotation(fr.theta, 1)
+            rot[el.link] = (rotation(fr.theta), d1 * fr.dtheta[:, None, None],
+                            d1 * fr.ddtheta[:, None, None]
+                            + rotation(fr.theta, 2) * (fr.dtheta**2)[:, None, None])
+        R, dR, ddR = rot[el.link]
+        Rt = np.swapaxes(R, 1, 2)
+        Me[:, e] = Rt @ Mb @ R
+        Ce[:, e] = Rt @ Cb @ R + 2.0 * Rt @ Mb @ dR
+        Ke[:, e] = Rt @ Kb @ R + Rt @ Mb @ ddR + Rt @ Cb @ dR
+        Ks[:, e] = Rt @ const.K @ R
+        Pe[:, e] = np.einsum("nji,nj->ni", R, Pb)
+        da.append(Rt @ const.d_a.T)
+        ds.append(const.d_s @ R)
+    return ElementBlocks(Me, Ce, Ke, Ks, Pe, da, ds)
+
+
 def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None = None,
              ratio: float | None = None) -> System:
     """Assemble eq. (19) at crank angles (rad) for constant crank speed `omega` (rad/s).
@@ -218,48 +267,21 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
         raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
     th1 = np.atleast_1d(np.asarray(crank_angle, dtype=float))
     n, N = th1.shape[0], model.n_dof
-    na, ns = len(cfg.actuators), len(cfg.sensors)
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
-    ne = len(model.mesh.elements)
-    Me, Ce, Ke, Ks = (np.empty((n, ne, 6, 6)) for _ in range(4))
-    Pe = np.empty((n, ne, 6))
-    Da = np.zeros((n, N + 1, na))
-    Ds = np.zeros((n, ns, N + 1))
-    frames = {}
-    for e, (el, const) in enumerate(zip(model.mesh.elements, model.constants)):
-        fr = model.fourbar.frame(el.link, el.s0, th1, omega)
-        Mb, Cb, Kb, Pb = local_matrices(const, fr.theta, fr.dtheta, fr.ddtheta, fr.ddX0, fr.ddY0)
-        if beta:
-            Cb = Cb + beta * const.K
-        R = frames.get((el.link, "R"))
-        if R is None:
-            R = rotation(fr.theta)
-            dR = rotation(fr.theta, 1) * fr.dtheta[:, None, None]
-            ddR = (rotation(fr.theta, 1) * fr.ddtheta[:, None, None]
-                   + rotation(fr.theta, 2) * (fr.dtheta**2)[:, None, None])
-            frames[(el.link, "R")] = R
-            frames[(el.link, "dR")], frames[(el.link, "ddR")] = dR, ddR
-        dR, ddR = frames[(el.link, "dR")], frames[(el.link, "ddR")]
-        Rt = np.swapaxes(R, 1, 2)
-        Me[:, e] = Rt @ Mb @ R
-        Ce[:, e] = Rt @ Cb @ R + 2.0 * Rt @ Mb @ dR
-        Ke[:, e] = Rt @ Kb @ R + Rt @ Mb @ ddR + Rt @ Cb @ dR
-        Ks[:, e] = Rt @ const.K @ R
-        Pe[:, e] = np.einsum("nji,nj->ni", R, Pb)
-        dofs = model.mesh.element_dofs[e]
-        if const.d_a.shape[0]:
-            Da[:, dofs[:, None], model.actuator_of[e][None, :]] += Rt @ const.d_a.T
-        if const.d_s.shape[0]:
-            Ds[:, model.sensor_of[e][:, None], dofs[None, :]] += const.d_s @ R
-    M = model.scatter.matrix(Me)
-    C = model.scatter.matrix(Ce)
-    K = model.scatter.matrix(Ke)
-    Kst = model.scatter.matrix(Ks)
-    P = model.scatter.vector(Pe)
+    eb = element_blocks(model, th1, omega, beta)
+    Da = np.zeros((n, N + 1, len(cfg.actuators)))
+    Ds = np.zeros((n, len(cfg.sensors), N + 1))
+    for e, dofs in enumerate(model.mesh.element_dofs):
+        if eb.d_a[e].shape[2]:
+            Da[:, dofs[:, None], model.actuator_of[e][None, :]] += eb.d_a[e]
+        if eb.d_s[e].shape[1]:
+            Ds[:, model.sensor_of[e][:, None], dofs[None, :]] += eb.d_s[e]
+    M, Kst = model.scatter.matrix(eb.M), model.scatter.matrix(eb.K_structural)
+    C, K = model.scatter.matrix(eb.C), model.scatter.matrix(eb.K)
     if damping == "modal":
         C = C + modal_damping_matrix(M, Kst, ratio)
-    sys_ = System(th1, float(omega), M, C, K, P, Da[:, :-1, :], Ds[:, :, :-1], Kst, damping,
-                  model.dof_names)
+    sys_ = System(th1, float(omega), M, C, K, model.scatter.vector(eb.P), Da[:, :-1, :],
+                  Ds[:, :, :-1], Kst, damping, model.dof_names)
     for name in ("M", "C", "K", "P"):
         if not np.all(np.isfinite(getattr(sys_, name))):
             raise NumericalError(f"assembled {name} has non-finite entries")

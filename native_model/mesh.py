@@ -116,13 +116,32 @@ def parse_mesh_spec(spec) -> str | int:
     return n
 
 
-def build_mesh(cfg: Config, spec="paper") -> Mesh:
-    """Build the mesh of the linkage for ``spec`` = ``"paper"`` or N elements per link."""
+def build_mesh(cfg: Config, spec="paper", supports: bool = True) -> Mesh:
+    """Build the mesh of the linkage for ``spec`` = ``"paper"`` or N elements per link.
+
+    ``supports=False`` leaves O and C free (no clamp, no pin): for checks that need the
+    rigid-body translations in the DOF space (e.g. total mass).
+    """
     spec = parse_mesh_spec(spec)
+    stations = {link: link_stations(cfg, link, spec) for link in LINK_NAMES}
+    return mesh_from_stations(stations, str(spec), supports)
+
+
+def bisected_stations(cfg: Config, link: str, levels: int) -> np.ndarray:
+    """Link ends and patch ends, every interval bisected `levels` times: a nested family
+    of meshes with a constant refinement ratio 2 (for convergence-rate studies)."""
+    s = np.unique(np.round([0.0, cfg.links[link].length,
+                            *[x for p in cfg.patches_on(link) for x in (p.start, p.end)]], 12))
+    for _ in range(levels):
+        s = np.sort(np.concatenate([s, 0.5 * (s[:-1] + s[1:])]))
+    return s
+
+
+def mesh_from_stations(stations: dict, spec: str = "custom", supports: bool = True) -> Mesh:
+    """Mesh with the given node stations per link (metres from the link's first node)."""
     names: list[str] = []
     node_dofs: dict[tuple[str, int], tuple[int, int, int]] = {}
     joint_translation: dict[str, tuple[int, int]] = {}
-    stations = {link: link_stations(cfg, link, spec) for link in LINK_NAMES}
     ground = -1  # replaced by n_dof below
 
     def new(name: str) -> int:
@@ -135,10 +154,10 @@ def build_mesh(cfg: Config, spec="paper") -> Mesh:
         for k in range(len(s)):
             pos = "first" if k == 0 else "last" if k == last else None
             joint = JOINT_OF.get((link, pos))
-            if link == "crank" and k == 0:
+            if supports and link == "crank" and k == 0:
                 node_dofs[(link, k)] = (ground, ground, ground)  # clamped at O
                 continue
-            if link == "follower" and k == 0:
+            if supports and link == "follower" and k == 0:
                 node_dofs[(link, k)] = (ground, ground, new(f"{link}.n{k}.phi"))  # pinned at C
                 continue
             if joint is not None:

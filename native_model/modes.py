@@ -125,16 +125,21 @@ def mac(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
     """Right/left complex modes and modal matrices of `sys_` at each of its crank angles.
 
-    With ``track`` the pairs at each angle are re-ordered to match the previous angle's
-    shapes (MAC of the displacement parts, optimal assignment), so mode r means the same
-    mode all cycle long.
+    Right eigenvectors come from the eigenproblem of ``-A^-1 B`` and left ones, computed
+    independently, from that of its transpose (``chi' = A^-T y``); they are paired by
+    eigenvalue (optimal assignment), so bi-orthogonality (21) is a property of the result,
+    not an identity of its construction. With ``track`` the pairs at each angle are
+    re-ordered to match the previous angle's shapes (MAC of the displacement parts, optimal
+    assignment), so mode r means the same mode all cycle long.
     """
     A, B, Q, D, S = first_order(sys_)
     n, N2 = A.shape[:2]
     N = N2 // 2
     Ssys = -np.linalg.solve(A, B)
     lam_all, X_all = np.linalg.eig(Ssys)
+    lamL_all, Y_all = np.linalg.eig(np.swapaxes(Ssys, 1, 2))
     lams, Xs = np.empty((n, N2), complex), np.empty((n, N2, N2), complex)
+    Ys = np.empty((n, N2, N2), complex)
     prev = None
     for i in range(n):
         lam, X = _sort_and_normalise(lam_all[i], X_all[i], N)
@@ -145,10 +150,13 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
             idx[0::2], idx[1::2] = 2 * perm, 2 * perm + 1
             lam, X = lam[idx], X[:, idx]
         prev = X[N:, 0::2]
+        # left eigenvectors of the positive members, matched by eigenvalue
+        _, col = linear_sum_assignment(np.abs(lam[0::2, None] - lamL_all[i][None, :]))
+        Yp = Y_all[i][:, col]
+        Yp = Yp / np.einsum("jr,jr->r", Yp, X[:, 0::2])      # y_r^T chi_r = 1 => a_r = 1
+        Ys[i, :, 0::2], Ys[i, :, 1::2] = Yp, np.conj(Yp)
         lams[i], Xs[i] = lam, X
-    # left eigenvectors with a_r = 1: chi'^T = rows of X^-1 A^-1
-    Y = np.linalg.inv(Xs)                      # Y S X = Lambda
-    Xl = np.linalg.solve(np.swapaxes(A, 1, 2), np.swapaxes(Y, 1, 2))  # (A^T)^-1 Y^T: columns chi'_r
+    Xl = np.linalg.solve(np.swapaxes(A, 1, 2), Ys)           # chi' = A^-T y (columns)
     XlT = np.swapaxes(Xl, 1, 2)
     a = np.einsum("nrj,njr->nr", XlT @ A, Xs)
     b = np.einsum("nrj,njr->nr", XlT @ B, Xs)

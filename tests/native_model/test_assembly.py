@@ -1,0 +1,137 @@
+"""Assembly of the linkage (eq. 16-19) and of single beams with the same scatter code."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from native_model.assembly import Scatter, assemble, build_model, point_displacement, rotation
+from native_model.element import Segment, element_constants, local_matrices
+from native_model.mesh import build_mesh
+from native_model.parameters import beam_section, patch_section
+
+# Aluminium strip 1 m long (values only set the scale; the analytic ratios are exact)
+L, RHOA, EI, EA = 1.0, 0.2025, 37.8, 5.04e6
+
+
+def _beam(n_el, bc):
+    """A straight beam of n_el elements built with the linkage's element and scatter code.
+
+    bc: 'pinned' (v = 0 at both ends, u = 0 at the left) or 'clamped' (left end clamped).
+    Returns the frozen stiffness and mass matrices of the free DOF.
+    """
+    h = L / n_el
+    const = element_constants(h, [Segment(0.0, h, RHOA, 0.0, EA, EI)])
+    z = np.zeros(1)
+    Mb, _, Kb, _ = local_matrices(const, z, z, z, z, z)
+    fixed = {0, 1, 2} if bc == "clamped" else {0, 1, 3 * n_el + 1}
+    free = [d for d in range(3 * (n_el + 1)) if d not in fixed]
+    num = {d: i for i, d in enumerate(free)}
+    ground = len(free)
+    edofs = np.array([[num.get(3 * e + k, ground) for k in range(6)] for e in range(n_el)])
+    sc = Scatter.from_dofs(edofs, len(free))
+    blocks = lambda X: np.broadcast_to(X[0], (1, n_el, 6, 6))
+    return sc.matrix(blocks(Kb))[0], sc.matrix(blocks(Mb))[0]
+
+
+def _bending_freqs(n_el, bc, count):
+    K, M = _beam(n_el, bc)
+    w = np.sqrt(scipy.linalg.eigvalsh(K, M))
+    # the first axial mode, pi/2 sqrt(EA/rhoA)/L ~ 7.8e3 rad/s, lies above bending mode 3 (~1.2e3)
+    return w[:count]
+
+
+def _check_against(w, exact, k, h):
+    """Rayleigh-Ritz bounds from above; the consistent-mass cubic Hermite element's leading
+    frequency error is (k h)^4 / 1440 (k the wavenumber), so the relative error must lie in
+    (0, 1.2 (k h)^4 / 1440] (20 % for the next-order terms, measured < 3 % here)."""
+    rel = (w - exact) / exact
+    assert np.all(rel > 0)
+    assert np.all(rel <= 1.2 * (k * h) ** 4 / 1440), (rel, (k * h) ** 4 / 1440)
+
+
+def test_pinned_pinned_beam_against_euler_bernoulli():
+    """omega_n = (n pi / L)^2 sqrt(EI / rhoA) (simply supported Euler-Bernoulli beam)."""
+    exact = (np.arange(1, 4) * np.pi / L) ** 2 * np.sqrt(EI / RHOA)
+    _check_against(_bending_freqs(16, "pinned", 3), exact, np.arange(1, 4) * np.pi / L, L / 16)
+
+
+def test_clamped_free_beam_against_euler_bernoulli():
+    """omega_n = (beta_n L)^2 sqrt(EI / rhoA / L^4), beta_n L roots of cos x cosh x = -1."""
+    from scipy.optimize import brentq
+    roots = [brentq(lambda x: np.cos(x) * np.cosh(x) + 1, a, a + 1.5) for a in (1.0, 4.0, 7.2)]
+    exact = np.array(roots) ** 2 * np.sqrt(EI / RHOA) / L**2
+    _check_against(_bending_freqs(16, "clamped", 3), exact, np.array(roots) / L, L / 16)
+
+
+def test_beam_convergence_rate_is_fourth_order():
+    """Fitted rate of the frequency error under h-refinement: 4 for cubic Hermite elements."""
+    exact = (3 * np.pi / L) ** 2 * np.sqrt(EI / RHOA)
+    ns = np.array([4, 8, 16])
+    err = [abs(_bending_freqs(n, "pinned", 3)[2] - exact) / exact for n in ns]
+    rate = np.polyfit(np.log(1.0 / ns), np.log(err), 1)[0]
+    assert rate == pytest.approx(4.0, abs=0.2)
+
+
+def test_paper_mesh_has_30_dof(paper_cfg):
+    assert build_mesh(paper_cfg).n_dof == 30
+    names = build_mesh(paper_cfg).dof_names
+    assert len(set(names)) == 30 and "A.X" in names and "coupler.n2.Y" in names
+    assert "crank.n0.X" not in names and "follower.n0.phi" in names
+
+
+def test_total_mass_of_free_linkage(paper_cfg):
+    """A rigid unit translation of every node: t^T M t = links + patch layers + joint masses."""
+    model = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    M = assemble(model, [0.7], 0.0, damping="none").M[0]
+    total = sum(beam_section(paper_cfg, l).rhoA * paper_cfg.links[l].length for l in ("crank", "coupler", "follower"))
+    total += sum(patch_section(paper_cfg, p).rhoA * p.length for p in paper_cfg.patches)
+    total += paper_cfg.joint_masses.A_kg + paper_cfg.joint_masses.B_kg
+    for axis in "XY":
+        t = np.array([1.0 if n.endswith("." + axis) else 0.0 for n in model.dof_names])
+        assert t @ M @ t == pytest.approx(total, rel=1e-12)
+
+
+def test_frozen_matrices_symmetric_and_definite(paper_cfg):
+    s = assemble(build_model(paper_cfg), np.radians([0, 135]), 0.0, damping="none")
+    for M, K in zip(s.M, s.K):
+        assert np.allclose(M, M.T, rtol=0, atol=1e-14 * np.abs(M).max())
+        assert np.allclose(K, K.T, rtol=0, atol=1e-12 * np.abs(K).max())
+        assert np.linalg.eigvalsh(M).min() > 0 and np.linalg.eigvalsh(K).min() > 0
+
+
+def test_running_system_reduces_to_frozen_at_zero_speed(paper_cfg):
+    model = build_model(paper_cfg)
+    s = assemble(model, [1.0], 0.0, damping="none")
+    assert np.allclose(s.K, s.K_structural) and np.allclose(s.C, 0) and np.allclose(s.P, 0)
+
+
+def test_rotation_derivatives_by_differences():
+    th = np.array([0.3, 2.0])
+    h = 1e-4  # central differences: truncation ~h^2 = 1e-8, round-off ~1e-16/h^2 = 1e-8
+    d1 = (rotation(th + h) - rotation(th - h)) / (2 * h)
+    d2 = (rotation(th + h) - 2 * rotation(th) + rotation(th - h)) / h**2
+    assert np.allclose(d1, rotation(th, 1), atol=1e-7)
+    assert np.allclose(d2, rotation(th, 2), atol=1e-6)
+
+
+def test_actuator_column_is_a_couple_pair_with_patch_end_nodes(paper_cfg):
+    """With nodes at the patch ends, int phi'' = phi(x2) - phi(x1): D_a is -M/V on the rotation
+    of the far end and +M/V on the near end, M/V = e31 b (h_b + h_a) (DESIGN.md equivalent load)."""
+    model = build_model(paper_cfg, 8)
+    Da = assemble(model, [0.4], 0.0, damping="none").D_a[0]
+    for i, p in enumerate(paper_cfg.actuators):
+        st = model.mesh.stations[p.link]
+        k1, k2 = int(np.argmin(abs(st - p.start))), int(np.argmin(abs(st - p.end)))
+        MV = paper_cfg.e31(paper_cfg.materials.actuator) * p.width * (paper_cfg.links[p.link].thickness + p.layer_thickness)
+        col = np.zeros(model.n_dof)
+        col[model.mesh.dof(f"{p.link}.n{k2}.phi")] = -MV
+        col[model.mesh.dof(f"{p.link}.n{k1}.phi")] = +MV
+        assert np.allclose(Da[:, i], col, rtol=1e-12, atol=1e-12 * MV)
+
+
+def test_coupler_midpoint_interpolation_at_a_node(paper_cfg):
+    """On the paper mesh the coupler midpoint is node coupler.n2: interpolation returns q there."""
+    model = build_model(paper_cfg)
+    q = np.random.default_rng(1).normal(size=model.n_dof)
+    d = point_displacement(model, q, "coupler", 0.5 * paper_cfg.links.coupler.length, [0.3])[0]
+    assert np.allclose(d, [q[model.mesh.dof("coupler.n2.X")], q[model.mesh.dof("coupler.n2.Y")]])

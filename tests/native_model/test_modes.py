@@ -1,0 +1,122 @@
+"""Frozen and running complex modes (section 3.1)."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from native_model.assembly import assemble, build_model
+from native_model.mesh import bisected_stations, mesh_from_stations
+from native_model.modes import complex_modes, first_order, frozen_modes, mac
+
+ANG = np.radians([0.0, 97.0, 211.0])
+
+
+@pytest.fixture(scope="module")
+def running(paper_cfg):
+    model = build_model(paper_cfg)
+    sys_ = assemble(model, ANG, paper_cfg.operation.crank_speed)
+    return model, sys_, complex_modes(sys_, track=False)
+
+
+def test_bi_orthogonality(running):
+    """chi'_r^T A chi_s = a_r delta_rs and chi'_r^T B chi_s = b_r delta_rs (eq. 21), to 1e-10."""
+    _, _, cm = running
+    for i in range(len(ANG)):
+        XtA = cm.Xl[i].T @ cm.A[i] @ cm.X[i]
+        XtB = cm.Xl[i].T @ cm.B[i] @ cm.X[i]
+        for G, d in ((XtA, cm.a[i]), (XtB, cm.b[i])):
+            off = G - np.diag(np.diag(G))
+            assert np.max(np.abs(off)) <= 1e-10 * np.max(np.abs(d))
+            assert np.allclose(np.diag(G), d, rtol=1e-12)
+
+
+def test_eigenvalues_from_21_equal_those_of_the_pencil(running):
+    """lambda_r = -b_r / a_r equals the eigenvalues of (lambda A + B) chi = 0 by scipy's QZ."""
+    _, _, cm = running
+    for i in range(len(ANG)):
+        ref = scipy.linalg.eigvals(-cm.B[i], cm.A[i])
+        lam = -cm.b[i] / cm.a[i]
+        assert np.allclose(lam, cm.lam[i], rtol=1e-12)
+        d = np.abs(lam[:, None] - ref[None, :]).min(axis=1)
+        # Eigenvalue accuracy of either solver is ~ eps ||S|| kappa (the pencil is badly scaled:
+        # K ~ 1e7, M ~ 1e-2): QZ and eig agree on the retained modes to 2.2e-8 relative
+        # (measured over these angles), so 1e-7. Some high axial pairs (~7 kHz; coupler and
+        # follower nearly equally long) are ill-conditioned: QZ and eig differ there by up to
+        # 0.4 % while both are backward stable, so for all modes the backward error is checked.
+        assert np.all(d[:10] <= 1e-7 * np.abs(lam[:10]))
+        X = cm.X[i]
+        res = np.linalg.norm(cm.A[i] @ X * lam + cm.B[i] @ X, axis=0)
+        scale = (np.abs(lam) * np.linalg.norm(cm.A[i], 2) + np.linalg.norm(cm.B[i], 2)) * np.linalg.norm(X, axis=0)
+        assert np.all(res <= 1e-13 * scale)
+
+
+def test_pairs_sorted_and_conjugate(running):
+    _, _, cm = running
+    assert np.all(cm.lam[:, 0::2].imag > 0)
+    assert np.allclose(cm.lam[:, 1::2], np.conj(cm.lam[:, 0::2]))
+    f = cm.frequencies_hz[:, 0::2]
+    assert np.all(np.diff(f, axis=1) >= 0)
+
+
+def test_modal_equations_reproduce_state_derivative(running, paper_cfg):
+    """X (Lambda z + Pi v + w) = x' from eq. (20) for random x and voltages (eq. 23-24)."""
+    model, sys_, cm = running
+    A, B, Q, D, S = first_order(sys_)
+    rng = np.random.default_rng(0)
+    for i in range(len(ANG)):
+        x = rng.normal(size=A.shape[1]) * 1e-4
+        v = rng.normal(size=D.shape[2]) * 100
+        xdot = np.linalg.solve(A[i], Q[i] + D[i] @ v - B[i] @ x)
+        z = (cm.Xl[i] / cm.a[i]).T @ A[i] @ x
+        zdot = cm.lam[i] * z + cm.Pi[i] @ v + cm.w[i]
+        assert np.allclose(cm.X[i] @ zdot, xdot, rtol=1e-9, atol=1e-9 * np.abs(xdot).max())
+        assert np.allclose(cm.H[i] @ z, S[i] @ x, atol=1e-9 * np.abs(S[i] @ x).max())
+
+
+def test_running_modes_reduce_to_frozen_at_rest(paper_cfg):
+    """theta' = 0, no damping: lambda = +- i omega_frozen."""
+    model = build_model(paper_cfg)
+    cm = complex_modes(assemble(model, ANG, 0.0, damping="none"), track=False)
+    fm = frozen_modes(model, ANG)
+    for i in range(len(ANG)):
+        assert np.allclose(cm.lam[i, 0::2].imag / (2 * np.pi), fm[i].frequencies_hz, rtol=1e-9)
+        assert np.max(np.abs(cm.lam[i].real)) < 1e-7 * np.abs(cm.lam[i]).max()
+
+
+def test_modal_damping_gives_the_ratio_on_every_frozen_mode(paper_cfg):
+    model = build_model(paper_cfg)
+    cm = complex_modes(assemble(model, ANG, 0.0, damping="modal", ratio=0.01), track=False)
+    assert np.allclose(cm.damping_ratios, 0.01, rtol=1e-8)
+
+
+def test_tracking_keeps_modes_continuous_over_the_cycle(paper_cfg):
+    """At the simulation's 1-degree spacing, tracked shapes of the 5 retained modes stay
+    MAC > 0.9 from one angle to the next (a swap would give MAC ~ 0)."""
+    model = build_model(paper_cfg)
+    angles = np.radians(np.arange(361.0))
+    cm = complex_modes(assemble(model, angles, paper_cfg.operation.crank_speed))
+    N = model.n_dof
+    for k in range(1, len(angles)):
+        m = mac(cm.X[k - 1, N:, 0:10:2], cm.X[k, N:, 0:10:2])
+        assert np.all(np.diag(m) > 0.9)
+
+
+def test_frozen_linkage_frequencies_converge_at_fourth_order(paper_cfg):
+    """With nodes at the patch ends every element is uniform: cubic Hermite error O(h^4).
+
+    Nested meshes (link and patch ends, each interval bisected k = 0..3 times: refinement
+    ratio exactly 2). The rate comes from successive differences d_k = |f_k - f_{k+1}|,
+    which need no reference solution; fitted for the first three modes at two crank angles
+    and asserted within 0.3 of 4 (measured 3.7-4.0). Beyond k = 3 the differences reach
+    the eigen-solver's round-off floor (~1e-8 relative) and are not used.
+    """
+    def freqs(levels, angle):
+        st = {l: bisected_stations(paper_cfg, l, levels) for l in ("crank", "coupler", "follower")}
+        return frozen_modes(build_model(paper_cfg, mesh_from_stations(st)), [angle], 3)[0].frequencies_hz
+
+    for angle in (0.0, 2.0):
+        f = np.array([freqs(k, angle) for k in range(4)])
+        d = np.abs(np.diff(f, axis=0)) / f[-1]
+        for j in range(3):
+            rate = -np.polyfit(np.arange(3), np.log2(d[:, j]), 1)[0]
+            assert rate == pytest.approx(4.0, abs=0.3), (angle, j, rate, d[:, j])
