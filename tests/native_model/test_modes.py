@@ -30,24 +30,35 @@ def test_bi_orthogonality(running):
             assert np.allclose(np.diag(G), d, rtol=1e-12)
 
 
-def test_eigenvalues_from_21_equal_those_of_the_pencil(running):
-    """lambda_r = -b_r / a_r equals the eigenvalues of (lambda A + B) chi = 0 by scipy's QZ."""
+def test_eigenvalues_from_21_are_the_eigenvalues(running):
+    """lambda_r = -b_r / a_r equals the stored eigenvalues, and every pair is an eigenpair of
+    the pencil: backward error ||(lambda A + B) chi|| <= 1e-13 (|lambda| ||A|| + ||B||) ||chi||."""
     _, _, cm = running
     for i in range(len(ANG)):
-        ref = scipy.linalg.eigvals(-cm.B[i], cm.A[i])
-        lam = -cm.b[i] / cm.a[i]
-        assert np.allclose(lam, cm.lam[i], rtol=1e-12)
-        d = np.abs(lam[:, None] - ref[None, :]).min(axis=1)
-        # Eigenvalue accuracy of either solver is ~ eps ||S|| kappa (the pencil is badly scaled:
-        # K ~ 1e7, M ~ 1e-2): QZ and eig agree on the retained modes to 2.2e-8 relative
-        # (measured over these angles), so 1e-7. Some high axial pairs (~7 kHz; coupler and
-        # follower nearly equally long) are ill-conditioned: QZ and eig differ there by up to
-        # 0.4 % while both are backward stable, so for all modes the backward error is checked.
-        assert np.all(d[:10] <= 1e-7 * np.abs(lam[:10]))
+        lam = cm.lam[i]
+        assert np.allclose(-cm.b[i] / cm.a[i], lam, rtol=1e-12)
         X = cm.X[i]
         res = np.linalg.norm(cm.A[i] @ X * lam + cm.B[i] @ X, axis=0)
         scale = (np.abs(lam) * np.linalg.norm(cm.A[i], 2) + np.linalg.norm(cm.B[i], 2)) * np.linalg.norm(X, axis=0)
         assert np.all(res <= 1e-13 * scale)
+
+
+@pytest.mark.slow
+def test_retained_eigenvalues_against_40_digit_arithmetic(running):
+    """External truth: the eigenvalues of -A^-1 B in 40-digit arithmetic (mpmath).
+
+    The retained 5 pairs agree to 1e-10 relative (measured 7e-12). (Double-precision QZ on
+    the unbalanced pencil is off by up to 1.5e-7 here, which is why it is not the oracle.)
+    """
+    import mpmath
+    _, _, cm = running
+    i = 2
+    mpmath.mp.dps = 40
+    S = -(mpmath.inverse(mpmath.matrix(cm.A[i].tolist())) * mpmath.matrix(cm.B[i].tolist()))
+    exact = np.array([complex(e) for e in mpmath.eig(S, left=False, right=False)])
+    for lam in cm.lam[i, :10]:
+        e = exact[np.argmin(np.abs(exact - lam))]
+        assert abs(lam - e) <= 1e-10 * abs(e)
 
 
 def test_pairs_sorted_and_conjugate(running):
