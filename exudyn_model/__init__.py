@@ -12,6 +12,7 @@ from exudyn_model.analysis import (
     frozen_modes,
     integrate,
     simulate,
+    solve_static,
     static_response,
     stiffness_damping_beta,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "native_dof_names",
     "sensor_gains",
     "simulate",
+    "solve_static",
     "static_response",
     "stiffness_damping_beta",
 ]

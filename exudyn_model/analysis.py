@@ -132,19 +132,7 @@ def static_response(cfg: Config, crank_angle: float, actuator_link: str, volts: 
         raise InputError(f"actuator_link: no actuator on {actuator_link!r}")
     v = np.array([volts if p.link == actuator_link else 0.0 for p in acts], float)
     m = build_linkage(cfg, mesh, crank_angle, locked=True, actuator_volts=v)
-    ss = solver_settings(1.0, 1.0, spectral_radius=SPECTRAL_RADIUS, tolerance=NEWTON_TOLERANCE)
-    ss.staticSolver.newton.relativeTolerance = NEWTON_TOLERANCE
-    ss.staticSolver.newton.absoluteTolerance = NEWTON_TOLERANCE * 1e-2
-    ss.staticSolver.numberOfLoadSteps = 1
-    try:
-        ok = m.mbs.SolveStatic(ss)
-    except Exception as exc:  # Exudyn raises SolverError on failure
-        raise NumericalError(f"Exudyn static solve failed: {exc}") from exc
-    if ok is False:
-        raise NumericalError("Exudyn static solve did not converge")
-    u = m.mbs.systemData.GetODE2Coordinates()
-    if not np.all(np.isfinite(u)):
-        raise NumericalError("Exudyn static solve returned non-finite coordinates")
+    u = solve_static(m)
     d = m.coupler_midpoint(u, crank_angle)[0]
     th2 = float(m.fourbar.links(crank_angle, 1.0)["coupler"].angle[0])
     q, _ = m.native_state(u, np.zeros_like(u), crank_angle, 0.0)
@@ -154,6 +142,33 @@ def static_response(cfg: Config, crank_angle: float, actuator_link: str, volts: 
         "native_q": q[0],
         "dof_names": list(m.dof_names),
     }
+
+
+def solve_static(model: ExudynModel) -> np.ndarray:
+    """Nonlinear static solution of an assembled model (one load step); ODE2 coordinates.
+
+    Newton tolerances: :data:`NEWTON_TOLERANCE` relative, 1 % of it absolute (the
+    residual's scale is that of the link forces, N).
+
+    Raises
+    ------
+    NumericalError
+        If Newton fails or the solution is not finite.
+    """
+    ss = solver_settings(1.0, 1.0, spectral_radius=SPECTRAL_RADIUS, tolerance=NEWTON_TOLERANCE)
+    ss.staticSolver.newton.relativeTolerance = NEWTON_TOLERANCE
+    ss.staticSolver.newton.absoluteTolerance = NEWTON_TOLERANCE * 1e-2
+    ss.staticSolver.numberOfLoadSteps = 1
+    try:
+        ok = model.mbs.SolveStatic(ss)
+    except Exception as exc:  # Exudyn raises SolverError on failure
+        raise NumericalError(f"Exudyn static solve failed: {exc}") from exc
+    if ok is False:
+        raise NumericalError("Exudyn static solve did not converge")
+    u = np.asarray(model.mbs.systemData.GetODE2Coordinates(), float)
+    if not np.all(np.isfinite(u)):
+        raise NumericalError("Exudyn static solve returned non-finite coordinates")
+    return u
 
 
 @dataclass(frozen=True)
@@ -216,6 +231,8 @@ class FeedbackLoop:
         self.controller = controller
         self.n = n_actuators
         self._key = None
+        self._rigid_t = None
+        self._rigid = None
         self.value = np.zeros(n_actuators)
         self.calls = 0
         self.error: Exception | None = None
@@ -229,7 +246,10 @@ class FeedbackLoop:
             return self.value
         model = self.model_ref[0]
         th, om = model.drive(t)
-        q, qd = model.native_state(u, ut, th, om)
+        if self._rigid_t != t:
+            self._rigid = model.rigid_points(model.dof_probes.points, [th], [om])
+            self._rigid_t = t
+        q, qd = model.native_state(u, ut, th, om, rigid=self._rigid)
         v = np.asarray(self.controller(t, th, q[0], qd[0]), float).reshape(-1)
         if v.shape != (self.n,) or not np.all(np.isfinite(v)):
             self.error = NumericalError(
@@ -271,6 +291,8 @@ def integrate(model: ExudynModel, t_end: float, step: float, loop: FeedbackLoop 
     report = max(1, n_steps // 20)
 
     def post(mbs_, t):
+        if t <= ts[-1]:  # Exudyn also calls it for the initial state
+            return True
         u = sd.GetODE2Coordinates()
         ts.append(t)
         Us.append(u)
@@ -289,7 +311,9 @@ def integrate(model: ExudynModel, t_end: float, step: float, loop: FeedbackLoop 
     try:
         ok = mbs.SolveDynamic(ss)
     except Exception as exc:  # Exudyn raises RuntimeError on solver failure
-        raise NumericalError(f"Exudyn time integration failed: {exc}") from exc
+        raise NumericalError(
+            f"Exudyn time integration failed at t = {ts[-1]:.6g} s of {t_end:.6g} s: {exc}"
+        ) from exc
     wall = time.perf_counter() - t0
     mbs.SetPostStepUserFunction(0)
     if loop is not None and loop.error is not None:
@@ -303,7 +327,7 @@ def integrate(model: ExudynModel, t_end: float, step: float, loop: FeedbackLoop 
 
 def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_CYCLE,
              mesh="paper", controller=None, ramp: float | None = None,
-             progress: bool = False, load_jacobian: int = 0) -> ExudynResponse:
+             progress: bool = False, load_jacobian: int | None = None) -> ExudynResponse:
     """Transient of the linkage at constant crank speed from the rigid-body motion.
 
     The crank is driven at ``cfg.operation.crank_speed`` from crank angle 0; at t = 0 every
@@ -330,9 +354,11 @@ def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_
         Duration of a smooth start from rest, s.
     progress : bool
         Print progress lines.
-    load_jacobian : int
-        Exudyn's ``computeLoadsJacobian`` (0 default: the measured stable and cheapest choice;
-        see the tests).
+    load_jacobian : int, optional
+        Exudyn's ``computeLoadsJacobian``. Default: 2 with a controller (numerical load
+        Jacobian w.r.t. coordinates and velocities of every coordinate the native DOF read;
+        without it Newton does not converge for rate feedback of useful gain, see
+        ``tests/exudyn_model``), 0 without one.
 
     Returns
     -------
@@ -344,6 +370,8 @@ def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_
             f"(got {cfg.model.damping!r}); use with_overrides(cfg, model={{'damping': 'stiffness'}})")
     if cycles <= 0 or steps_per_cycle < 1:
         raise InputError("simulate: need cycles > 0 and steps_per_cycle >= 1")
+    if load_jacobian is None:
+        load_jacobian = 2 if controller is not None else 0
     beta = stiffness_damping_beta(cfg, mesh)
     ref: list = []
     loop = None

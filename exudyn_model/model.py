@@ -190,6 +190,8 @@ class ExudynModel:
         self.dof_names = list(dof_names)
         self.dof_probes = _Probes(self.beams, dof_points, self.n_coordinates, self.ref)
         self._dof_spec = dof_spec  # list of (probe index, component 0|1|2)
+        self._spec_j = np.array([d[0] for d in dof_spec], int)
+        self._spec_c = np.array([d[1] for d in dof_spec], int)
         patch_pts, self._patch_probe = [], {}
         for i, p in enumerate(self.cfg.patches):
             if p.link in self.beams:
@@ -225,11 +227,49 @@ class ExudynModel:
         return pos, vel, lm.angle, lm.omega * om
 
     # --- measurements ----------------------------------------------------------------------
-    def native_state(self, u, ut, crank_angle, omega):
+    def rigid_points(self, points, crank_angle, omega):
+        """Rigid-body motion of material points ``[(link, s), ...]`` (vectorised).
+
+        Returns position and velocity ``(n, m, 2)`` and link angle and rate ``(n, m)`` at
+        crank angles `crank_angle` ``(n,)`` and crank speeds `omega` ``(n,)``.
+        """
+        th = np.atleast_1d(np.asarray(crank_angle, float))
+        om = np.broadcast_to(np.asarray(omega, float), th.shape)
+        n, m = th.size, len(points)
+        pos, vel = np.empty((n, m, 2)), np.empty((n, m, 2))
+        ang, w = np.empty((n, m)), np.empty((n, m))
+        if self.kind != "linkage":
+            for j, (link, s) in enumerate(points):
+                b = self.beams[link]
+                pos[:, j] = b.origin + s * np.array([np.cos(b.angle), np.sin(b.angle)])
+                vel[:, j] = 0.0
+                ang[:, j], w[:, j] = b.angle, 0.0
+            return pos, vel, ang, w
+        lm = self.fourbar.links(th, 1.0)
+        fb = self.fourbar
+        for j, (link, s) in enumerate(points):
+            a, wl = lm[link].angle, lm[link].omega
+            e = np.stack([np.cos(a), np.sin(a)], axis=-1)
+            ep = np.stack([-np.sin(a), np.cos(a)], axis=-1)
+            if link == "crank":
+                o, ov = 0.0, 0.0
+            elif link == "coupler":
+                a1 = lm["crank"].angle
+                o = fb.r1 * np.stack([np.cos(a1), np.sin(a1)], axis=-1)
+                ov = fb.r1 * np.stack([-np.sin(a1), np.cos(a1)], axis=-1)
+            else:
+                o, ov = np.array([fb.g, 0.0]), 0.0
+            pos[:, j] = o + s * e
+            vel[:, j] = (ov + s * wl[:, None] * ep) * om[:, None]
+            ang[:, j], w[:, j] = a, wl * om
+        return pos, vel, ang, w
+
+    def native_state(self, u, ut, crank_angle, omega, rigid=None):
         """Elastic state in native DOF order: ``q, qdot`` of shape ``(n, n_dof)``.
 
         Translations: absolute position (velocity) minus the rigid-body one at the same crank
-        angle; rotations: slope angle (rate) minus the rigid link angle (rate).
+        angle; rotations: slope angle (rate) minus the rigid link angle (rate). `rigid` may
+        pass a precomputed ``rigid_points(self.dof_probes.points, ...)``.
         """
         u = np.atleast_2d(u)
         ut = np.atleast_2d(ut)
@@ -237,24 +277,13 @@ class ExudynModel:
         pos, vel = pr.position(u), pr.velocity(ut)
         phi, dphi = pr.angle(u, ut)
         n = u.shape[0]
-        rpos = np.empty_like(pos)
-        rvel = np.empty_like(vel)
-        rang = np.empty(phi.shape)
-        rom = np.empty(phi.shape)
-        for link in self.beams:
-            idx = [j for j, (lk, _s) in enumerate(pr.points) if lk == link]
-            if not idx:
-                continue
-            st = [pr.points[j][1] for j in idx]
-            p, v, a, w = self.rigid(link, st, np.broadcast_to(crank_angle, (n,)),
-                                    np.broadcast_to(omega, (n,)))
-            rpos[:, idx], rvel[:, idx] = p, v
-            rang[:, idx], rom[:, idx] = a[:, None], w[:, None]
+        if rigid is None:
+            rigid = self.rigid_points(pr.points, np.broadcast_to(crank_angle, (n,)),
+                                      np.broadcast_to(omega, (n,)))
+        rpos, rvel, rang, rom = rigid
         dq = np.concatenate([pos - rpos, _wrap(phi - rang)[..., None]], axis=-1)
         dqt = np.concatenate([vel - rvel, (dphi - rom)[..., None]], axis=-1)
-        j = np.array([s[0] for s in self._dof_spec], int)
-        c = np.array([s[1] for s in self._dof_spec], int)
-        return dq[:, j, c], dqt[:, j, c]
+        return dq[:, self._spec_j, self._spec_c], dqt[:, self._spec_j, self._spec_c]
 
     def native_mode_shape(self, v: np.ndarray) -> np.ndarray:
         """Linearised native DOF of an ODE2 perturbation `v` about the reference state."""
@@ -481,13 +510,14 @@ def build_linkage(cfg: Config, mesh="paper", crank_angle: float = 0.0, locked: b
 
 def build_cantilever(cfg: Config, link: str, n_elements: int, *, beta: float = 0.0,
                      actuator_volts=None, voltage_function=None,
-                     with_patches: bool = True) -> ExudynModel:
+                     with_patches: bool = True, dof_stations=None) -> ExudynModel:
     """One link of `cfg` as a cantilever along +X, clamped at its first node, free at the end.
 
     The clamp fixes ``x, y`` and the slope vector of the first node, exactly like the
     crank's hold at O. Used for verification against analytic beam results and for the
-    closed-loop damping test. The model's DOF (``dof_names``) are the link's paper-mesh
-    nodes ``<link>.n<k>.X/Y/phi`` for ``k >= 1``.
+    closed-loop damping test. The model's DOF (``dof_names``) are ``<link>.n<k>.X/Y/phi``
+    at the link's paper-mesh nodes ``k >= 1`` or, if `dof_stations` is given, at those
+    stations (``k`` = 0, 1, ... in the order given).
 
     Parameters
     ----------
@@ -503,6 +533,8 @@ def build_cantilever(cfg: Config, link: str, n_elements: int, *, beta: float = 0
         As for :func:`build_linkage`, for the actuators on this link.
     with_patches : bool
         False: a bare beam (no patch nodes, sections or actuators).
+    dof_stations : sequence of float, optional
+        Stations (m) at which the DOF are measured.
     """
     if link not in LINK_NAMES:
         raise InputError(f"link: must be one of {LINK_NAMES} (got {link!r})")
@@ -517,13 +549,18 @@ def build_cantilever(cfg: Config, link: str, n_elements: int, *, beta: float = 0
     for c in range(4):
         _coordinate_fix(mbs, mg, model.beams[link].nodes[0], c)
     _actuator_loads(model, (link,), actuator_volts, voltage_function)
-    E = use.links[link].elements
-    st = np.linspace(0.0, use.links[link].length, E + 1)
-    points = [(link, float(s)) for s in st[1:]]
+    if dof_stations is None:
+        E = use.links[link].elements
+        st = np.linspace(0.0, use.links[link].length, E + 1)[1:]
+        first = 1
+    else:
+        st = np.asarray(dof_stations, float)
+        first = 0
+    points = [(link, float(s)) for s in st]
     names, spec = [], []
-    for j in range(E):
+    for j in range(len(points)):
         for comp, tag in ((0, "X"), (1, "Y"), (2, "phi")):
-            names.append(f"{link}.n{j + 1}.{tag}")
+            names.append(f"{link}.n{j + first}.{tag}")
             spec.append((j, comp))
     model._finish(points, spec, names)
     return model
@@ -618,9 +655,41 @@ def solver_settings(step: float, t_end: float, *, spectral_radius: float,
     ti.newton.absoluteTolerance = tolerance
     ti.computeLoadsJacobian = load_jacobian
     ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
-    ss.solutionSettings.writeSolutionToFile = False
-    ss.solutionSettings.sensorsWritePeriod = 1e30
-    ss.displayStatistics = False
-    ss.displayComputationTime = False
+    ss.solution.file.write = False
+    ss.solution.sensors.active = False
+    ss.show.statistics = False
+    ss.show.computationTime = False
     ss.staticSolver.verboseMode = 0
     return ss
+
+
+def linear_matrices(model: ExudynModel):
+    """Mass and stiffness matrices and a constraint null-space basis at the initial state.
+
+    Returns
+    -------
+    M, K : numpy.ndarray
+        ``(n, n)`` mass matrix and tangent stiffness ``-d(f)/dq`` of the ODE2 equations.
+    N : numpy.ndarray
+        ``(n, n - r)`` orthonormal basis of the null space of the constraint Jacobian
+        (``r`` independent constraints), from an SVD.
+    """
+    mbs = model.mbs
+    solver = exu.MainSolverStatic()
+    ss = exu.SimulationSettings()
+    ss.staticSolver.verboseMode = 0
+    ss.solution.file.write = False
+    solver.InitializeSolver(mbs, ss)
+    n = solver.GetODE2size()
+    solver.ComputeMassMatrix(mbs)
+    M = np.array(solver.GetSystemMassMatrix())
+    solver.ComputeJacobianODE2RHS(mbs, scalarFactor_ODE2=-1.0, scalarFactor_ODE2_t=0.0,
+                                  scalarFactor_ODE1=0.0)
+    solver.ComputeJacobianAE(mbs, scalarFactor_ODE2=1.0, scalarFactor_ODE2_t=0.0,
+                             scalarFactor_ODE1=0.0, velocityLevel=False)
+    J = np.array(solver.GetSystemJacobian())
+    K = J[:n, :n]
+    C = J[:n, n:]
+    U, sv, _ = np.linalg.svd(C)
+    r = int((np.abs(sv) > 1e-12 * max(1.0, sv.max(initial=0.0))).sum())
+    return M, K, U[:, r:]

@@ -1,0 +1,300 @@
+"""Verification of the Exudyn ANCF model of the flexible four-bar (issue 6).
+
+Every test runs Exudyn and is marked ``exudyn``. Tolerances are the measured values
+(written beside each check) with a margin; they are never loosened to pass.
+"""
+
+from __future__ import annotations
+
+import exudyn as exu
+import numpy as np
+import pytest
+
+import exudyn_model as em
+from exudyn_model.analysis import FeedbackLoop, integrate
+from exudyn_model.mesh import patch_index
+from exudyn_model.model import linear_matrices
+from native_model.errors import InputError
+from native_model.parameters import beam_section, load_config, patch_section, with_overrides
+
+pytestmark = pytest.mark.exudyn
+
+#: Euler-Bernoulli roots beta_n L of the clamped-free beam, cos(bL) cosh(bL) = -1.
+CLAMPED_FREE_ROOTS = np.array([1.875104068711961, 4.694091132974175, 7.854757438237613])
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def cfg_stiff(cfg):
+    return with_overrides(cfg, model={"damping": "stiffness"})
+
+
+# --- single beams vs analytic Euler-Bernoulli -----------------------------------------
+@pytest.mark.parametrize("supports", ["clamped-free", "pinned-pinned"])
+def test_beam_frequencies_converge_to_euler_bernoulli(cfg, supports):
+    """Bare coupler section, L = 0.302 m, vs f_n = (lambda_n^2 / 2 pi L^2) sqrt(EI / rhoA).
+
+    lambda_n = beta_n L (clamped-free, cos cosh = -1) or n pi (pinned-pinned). The ANCF
+    cable has no rotary inertia, so its limit is exactly Euler-Bernoulli. Cubic Hermite
+    elements converge as h^4: measured relative errors of mode 1 at 4/8/16 elements
+    3.3e-5/2.1e-6/1.3e-7 (clamped-free) and 2.6e-4/1.6e-5/1.0e-6 (pinned-pinned), rate 3.99.
+    """
+    sec = beam_section(cfg, "coupler")
+    L = cfg.links.coupler.length
+    scale = np.sqrt(sec.EI / sec.rhoA) / (2.0 * np.pi * L**2)
+    lam = CLAMPED_FREE_ROOTS if supports == "clamped-free" else np.pi * np.arange(1, 4)
+    exact = lam**2 * scale
+    errors = []
+    for n in (4, 8, 16):
+        f, _ = em.eigen(em.build_beam(L, sec, n, supports), 3)
+        errors.append(np.abs(f - exact) / exact)
+    errors = np.array(errors)
+    rate = np.polyfit(np.log([4, 8, 16]), np.log(errors[:, 0]), 1)[0]
+    assert -4.3 < rate < -3.7  # measured -3.99
+    # 16 elements: measured max 4.0e-5 (clamped-free mode 3), 8.3e-5 (pinned-pinned mode 3)
+    assert errors[-1].max() < 2e-4
+
+
+# --- piezo couple on a cantilever -------------------------------------------------------
+@pytest.mark.parametrize("link", ["crank", "coupler"])
+def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
+    """Clamped-free link with its actuator at V = 100 V, static.
+
+    The couple pair +M at x2, -M at x1 gives the bending moment M on x1 < x < x2 and zero
+    elsewhere, so the curvature is M / EI_c under the patch (EI_c = beam + layer pair) and
+    zero outside. Tip rotation ``phi_tip = M Lp / EI_c`` (Lp = x2 - x1); tip deflection
+    ``w_tip = int_x1^x2 (M / EI_c)(L - x) dx = M Lp (L - (x1 + x2) / 2) / EI_c``, with
+    ``M = e31 b (h_beam + h_act) V``. Measured relative differences: rotation 1e-12 /
+    3e-10, deflection 5e-9 / 4e-8 (crank / coupler; geometric nonlinearity and Newton).
+    """
+    act = cfg.patches_on(link, "actuator")[0]
+    L = cfg.links[link].length
+    V = 100.0
+    m = em.build_cantilever(cfg, link, 8, actuator_volts=[V], dof_stations=[L])
+    u = em.solve_static(m)
+    q, _ = m.native_state(u, np.zeros_like(u), 0.0, 0.0)
+    M = em.actuator_moment_per_volt(cfg, act) * V
+    EI = (beam_section(cfg, link) + patch_section(cfg, act)).EI
+    rot = M * act.length / EI
+    defl = rot * (L - 0.5 * (act.start + act.end))
+    assert q[0, 2] == pytest.approx(rot, rel=1e-6)
+    assert q[0, 1] == pytest.approx(defl, rel=1e-6)
+    assert rot > 0 and defl > 0  # positive voltage bends counter-clockwise (+Y)
+
+
+def test_sensor_voltage_of_a_constant_curvature_arc(cfg):
+    """Set the coupler cantilever's nodes on a circular arc of curvature kappa.
+
+    The slope angle is then ``kappa s``, so a reverse-poled sensor reads
+    ``v_s = -e31_s h_s y_m kappa / xi'`` (``y_m`` the mid-plane distance of the upper
+    layer, ``xi' = xi33 - d31^2 E``), independent of its length and position. The nodes
+    interpolate the arc exactly at the nodes, so only rounding remains.
+    """
+    link = "coupler"
+    m = em.build_cantilever(cfg, link, 8)
+    kappa = 0.05  # 1/m, a 20 m radius: small strain
+    u = np.zeros(m.n_coordinates)
+    b = m.beams[link]
+    for s, idx in zip(b.mesh.stations, b.ode2):
+        pos = np.array([np.sin(kappa * s), 1.0 - np.cos(kappa * s)]) / kappa
+        slope = np.array([np.cos(kappa * s), np.sin(kappa * s)])
+        u[idx] = np.concatenate([pos - [s, 0.0], slope - [1.0, 0.0]])
+    sen = cfg.patches_on(link, "sensor")[0]
+    y1 = 0.5 * cfg.links[link].thickness
+    ym = y1 + 0.5 * sen.layer_thickness
+    e31 = cfg.e31(cfg.materials.sensor)
+    expected = -e31 * sen.layer_thickness * ym * kappa / cfg.sensor_permittivity()
+    assert m.sensor_voltages(u)[0, 0] == pytest.approx(expected, rel=1e-9)
+
+
+# --- the linkage -------------------------------------------------------------------------
+def test_native_dof_names_paper_mesh(cfg):
+    names = em.native_dof_names(cfg)
+    assert len(names) == 30 and len(set(names)) == 30
+    assert names[:6] == ["crank.n1.X", "crank.n1.Y", "crank.n1.phi", "A.X", "A.Y", "crank.n2.phi"]
+    for n in ("coupler.n0.phi", "coupler.n4.phi", "B.X", "B.Y", "follower.n0.phi",
+              "follower.n4.phi"):
+        assert n in names
+    for n in ("crank.n0.X", "crank.n0.phi", "follower.n0.X", "coupler.n0.X", "follower.n4.X"):
+        assert n not in names
+
+
+def test_linkage_coordinate_and_constraint_counts(cfg):
+    """Paper mesh: crank 2 + coupler 4 + follower 4 elements, +2 nodes per patch (no patch
+    end coincides with a mesh node): 3+4, 5+4, 5+4 = 25 nodes x 4 = 100 coordinates.
+    Constraints: O x, y and two slope components (4), revolute A, B, C (2 each) = 10."""
+    m = em.build_linkage(cfg, "paper", 0.0, locked=True)
+    assert [len(b.nodes) for b in m.beams.values()] == [7, 9, 9]
+    assert m.n_coordinates == 100
+    assert m.n_constraints == 10
+    assert m.dof_names == em.native_dof_names(cfg)
+
+
+def test_frozen_frequencies_converge_with_mesh(cfg):
+    """First 6 frozen frequencies at crank angles 0 and 90 deg, 16 vs 32 elements per link.
+
+    Measured max relative difference 1.3e-5 (0 deg) and 1.5e-5 (90 deg) (h^4 convergence);
+    the paper mesh is within 1.5 % of the 32-element mesh for these modes.
+    """
+    ang = np.deg2rad([0.0, 90.0])
+    f16 = em.frozen_modes(cfg, ang, 16)
+    f32 = em.frozen_modes(cfg, ang, 32)
+    for a, b in zip(f16, f32):
+        rel = np.abs(a.frequencies_hz - b.frequencies_hz) / b.frequencies_hz
+        assert rel.max() < 1e-4
+        assert a.shapes.shape == (6, 30) and a.n_constraints == 10
+        assert np.all(np.diff(a.frequencies_hz) >= 0) and a.frequencies_hz[0] > 10.0
+        # same shapes on both meshes (MAC ~ 1)
+        for i in range(3):
+            mac = (a.shapes[i] @ b.shapes[i]) ** 2 / (
+                (a.shapes[i] @ a.shapes[i]) * (b.shapes[i] @ b.shapes[i]))
+            assert mac > 0.999
+
+
+def test_static_response_is_linear_and_bends_the_coupler(cfg):
+    r1 = em.static_response(cfg, 0.0, "coupler", 100.0)
+    r2 = em.static_response(cfg, 0.0, "coupler", 200.0)
+    t1, t2 = r1["coupler_midpoint_transverse_m"], r2["coupler_midpoint_transverse_m"]
+    assert t1 != 0.0
+    assert t2 / t1 == pytest.approx(2.0, rel=1e-3)  # measured 1.99973 (geometric nonlinearity)
+    with pytest.raises(InputError):
+        em.static_response(cfg, 0.0, "ground", 1.0)
+
+
+def test_short_transient_stays_finite(cfg_stiff):
+    """0.1 crank cycle at T/2000 from the rigid-body motion: finite and small (measured
+    peak coupler-midpoint elastic motion 0.7 mm, elastic rotations < 0.02 rad)."""
+    r = em.simulate(cfg_stiff, cycles=0.1)
+    assert r.time.shape == (201,) and r.q.shape == (201, 30) and r.qdot.shape == (201, 30)
+    assert r.sensor_voltages.shape == (201, 3) and r.actuator_voltages.shape == (201, 3)
+    for a in (r.q, r.qdot, r.coupler_mid, r.sensor_voltages):
+        assert np.all(np.isfinite(a))
+    assert np.abs(r.q[0]).max() < 1e-12
+    assert np.abs(r.coupler_mid).max() < 5e-3
+    assert r.crank_angle[-1] == pytest.approx(0.1 * 2 * np.pi)
+
+
+def test_simulate_refuses_modal_damping(cfg):
+    with pytest.raises(InputError):
+        em.simulate(cfg, cycles=0.01)
+    with pytest.raises(InputError):
+        em.build_linkage(cfg, "fine")
+
+
+def test_feedforward_controller_voltages_are_applied(cfg_stiff):
+    """A state-independent controller's voltages are recorded exactly, and the run differs
+    from the uncontrolled one (the couples act)."""
+    amp, w = 100.0, 2 * np.pi * 50.0
+
+    def ctrl(t, th, q, qd):
+        return np.array([0.0, amp * np.sin(w * t), 0.0])
+
+    r = em.simulate(cfg_stiff, cycles=0.05, controller=ctrl, load_jacobian=0)
+    r0 = em.simulate(cfg_stiff, cycles=0.05)
+    np.testing.assert_allclose(r.actuator_voltages[:, 1], amp * np.sin(w * r.time), atol=1e-9)
+    assert np.abs(r.coupler_mid - r0.coupler_mid).max() > 1e-7
+
+
+# --- closed loop -----------------------------------------------------------------------
+def _free_decay(cfg, gain, load_jacobian, steps_per_period=100, periods=10):
+    """Coupler cantilever released from its first mode (tip 1 mm), collocated rate feedback
+    ``V = -gain (dphi(x2)/dt - dphi(x1)/dt)`` of its own actuator's end slopes."""
+    link = "coupler"
+    act = cfg.patches_on(link, "actuator")[0]
+    L = cfg.links[link].length
+    ref: list = []
+    loop = None
+    if gain is not None:
+        loop = FeedbackLoop(ref, lambda t, th, q, qd: np.array([-gain * (qd[5] - qd[2])]), 1)
+    m = em.build_cantilever(cfg, link, 16, voltage_function=loop,
+                            dof_stations=[act.start, act.end, L])
+    ref.append(m)
+    if loop is not None and load_jacobian:
+        em.analysis._add_load_dependencies(m)
+    f, v = em.eigen(m, 1)
+    m.mbs.systemData.SetODE2Coordinates(v[:, 0] / np.abs(v[:, 0]).max() * 1e-3,
+                                        exu.ConfigurationType.Initial)
+    T = 1.0 / f[0]
+    t, U, Ut, V, _ = integrate(m, periods * T, T / steps_per_period, loop, load_jacobian)
+    q, _ = m.native_state(U, Ut, 0.0, 0.0)
+    y = q[:, 7]  # tip Y
+    peaks = [i for i in range(1, len(y) - 1) if y[i] > max(y[i - 1], 0.0) and y[i] >= y[i + 1]]
+    amp = y[peaks]
+    zeta = np.log(amp[0] / amp[-1]) / (len(amp) - 1) / (2 * np.pi)
+    return zeta, V, m
+
+
+def _closed_loop_zeta(cfg, m, gain):
+    """Exact damping ratio of mode 1 of the linearised closed loop: complex eigenvalues of
+    ``M q'' + D q' + K q = 0`` on the constraint null space, ``D = gain kM b b^T`` with ``b``
+    the linearised slope difference of the actuator's ends."""
+    M, K, N = linear_matrices(m)
+    pr, r = m.dof_probes, m.dof_probes.slope_ref
+    rows = [r[j, 0] * pr.S[1, j] - r[j, 1] * pr.S[0, j] for j in range(2)]
+    b = rows[1] - rows[0]
+    kM = em.actuator_moment_per_volt(cfg, cfg.patches_on("coupler", "actuator")[0])
+    Mn, Kn, Dn = (N.T @ X @ N for X in (M, K, gain * kM * np.outer(b, b)))
+    n = Mn.shape[0]
+    A = np.block([[np.zeros((n, n)), np.eye(n)],
+                  [-np.linalg.solve(Mn, Kn), -np.linalg.solve(Mn, Dn)]])
+    lam = np.linalg.eigvals(A)
+    lam = lam[lam.imag > 0]
+    l1 = lam[np.argmin(np.abs(lam))]
+    return -l1.real / abs(l1)
+
+
+def test_closed_loop_rate_feedback_adds_the_predicted_damping(cfg):
+    """Scheme: voltages evaluated inside the loads' user functions at every Newton
+    iteration (implicit, no one-step delay) with the loads' numerical Jacobian w.r.t.
+    coordinates and velocities (``computeLoadsJacobian = 2``).
+
+    Measured (gain 1000 V s/rad, 100 steps per period, 10 periods): zeta 0.0000 open loop
+    (numerical damping of generalized-alpha is negligible at 100 steps/period),
+    0.01051 closed loop vs 0.01053 from the exact linear closed-loop eigenvalue; peak
+    voltage 8.4 V. Without the loads' Jacobian Newton fails at this gain (tested below).
+    """
+    zeta0, _, _ = _free_decay(cfg, None, 0)
+    zeta1, V, m = _free_decay(cfg, 1000.0, 2)
+    assert abs(zeta0) < 5e-4
+    assert zeta1 > 0.008
+    assert zeta1 == pytest.approx(_closed_loop_zeta(cfg, m, 1000.0), rel=0.03)
+    assert np.all(np.isfinite(V)) and np.abs(V).max() < 20.0
+
+
+def test_closed_loop_without_load_jacobian_fails_loudly(cfg):
+    """The same loop without the loads' Jacobian: Newton does not converge (a fixed-point
+    iteration on the feedback) and the run raises NumericalError instead of carrying on."""
+    from native_model.errors import NumericalError
+
+    with pytest.raises(NumericalError):
+        _free_decay(cfg, 1000.0, 0, periods=2)
+
+
+def test_non_collocated_rate_feedback_is_physically_unstable(cfg):
+    """Feeding back the slope-rate difference of stations L/4 and L/2 (which enclose the
+    coupler actuator, i.e. native-mesh nodes n1, n2) is *not* collocated on the Exudyn
+    mesh: the linear closed loop has an eigenvalue with a large positive real part. A
+    controller designed on the native 30-DOF model can therefore spill over into the
+    finer Exudyn model; a Newton failure of such a run is this instability, not the
+    scheme."""
+    link = "coupler"
+    L = cfg.links[link].length
+    m = em.build_cantilever(cfg, link, 4, dof_stations=[L / 4, L / 2])
+    M, K, N = linear_matrices(m)
+    pr, r = m.dof_probes, m.dof_probes.slope_ref
+    b_sense = (r[1, 0] * pr.S[1, 1] - r[1, 1] * pr.S[0, 1]) - (r[0, 0] * pr.S[1, 0] - r[0, 1] * pr.S[0, 0])
+    act = cfg.patches_on(link, "actuator")[0]
+    j0 = m._patch_probe[patch_index(cfg, act)]
+    pp, ra = m.patch_probes, m.patch_probes.slope_ref
+    rows = [ra[j, 0] * pp.S[1, j] - ra[j, 1] * pp.S[0, j] for j in (j0, j0 + 1)]  # actuator ends
+    kM = em.actuator_moment_per_volt(cfg, act)
+    D = 100.0 * kM * np.outer(rows[1] - rows[0], b_sense)
+    Mn, Kn, Dn = (N.T @ X @ N for X in (M, K, D))
+    n = Mn.shape[0]
+    A = np.block([[np.zeros((n, n)), np.eye(n)],
+                  [-np.linalg.solve(Mn, Kn), -np.linalg.solve(Mn, Dn)]])
+    assert np.linalg.eigvals(A).real.max() > 1e3  # measured 1.6e5 1/s
