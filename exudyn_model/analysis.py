@@ -237,6 +237,29 @@ class FeedbackLoop:
         self.calls = 0
         self.error: Exception | None = None
 
+    def _native(self, model, u, ut):
+        """Fast single-state version of ``ExudynModel.native_state`` (same result)."""
+        if getattr(self, "_map", None) is None:
+            pr = model.dof_probes
+            m = len(pr.points)
+            self._map = np.concatenate([pr.P[0], pr.P[1], pr.S[0], pr.S[1]], axis=0)
+            self._ref = np.concatenate([pr.pos_ref[:, 0], pr.pos_ref[:, 1],
+                                        pr.slope_ref[:, 0], pr.slope_ref[:, 1]])
+            self._m = m
+        m = self._m
+        z = self._ref + self._map @ u
+        zt = self._map @ ut
+        x, y, sx, sy = z[:m], z[m:2 * m], z[2 * m:3 * m], z[3 * m:]
+        sxt, syt = zt[2 * m:3 * m], zt[3 * m:]
+        rpos, rvel, rang, rom = (a[0] for a in self._rigid)
+        phi = np.arctan2(sy, sx)
+        dphi = (sx * syt - sy * sxt) / (sx * sx + sy * sy)
+        dq = np.stack([x - rpos[:, 0], y - rpos[:, 1],
+                       (phi - rang + np.pi) % (2.0 * np.pi) - np.pi], axis=-1)
+        dqt = np.stack([zt[:m] - rvel[:, 0], zt[m:2 * m] - rvel[:, 1], dphi - rom], axis=-1)
+        j, c = model._spec_j, model._spec_c
+        return dq[j, c][None], dqt[j, c][None]
+
     def __call__(self, mbs, t: float) -> np.ndarray:
         sd = mbs.systemData
         u = sd.GetODE2Coordinates(exu.ConfigurationType.Current)
@@ -249,7 +272,7 @@ class FeedbackLoop:
         if self._rigid_t != t:
             self._rigid = model.rigid_points(model.dof_probes.points, [th], [om])
             self._rigid_t = t
-        q, qd = model.native_state(u, ut, th, om, rigid=self._rigid)
+        q, qd = self._native(model, u, ut)
         v = np.asarray(self.controller(t, th, q[0], qd[0]), float).reshape(-1)
         if v.shape != (self.n,) or not np.all(np.isfinite(v)):
             self.error = NumericalError(

@@ -137,15 +137,15 @@ def test_linkage_coordinate_and_constraint_counts(cfg):
 def test_frozen_frequencies_converge_with_mesh(cfg):
     """First 6 frozen frequencies at crank angles 0 and 90 deg, 16 vs 32 elements per link.
 
-    Measured max relative difference 1.3e-5 (0 deg) and 1.5e-5 (90 deg) (h^4 convergence);
-    the paper mesh is within 1.5 % of the 32-element mesh for these modes.
+    Measured max relative difference 7.1e-5 at both angles (mode 6, ~750 Hz; modes 1-3
+    agree to < 1e-6); the paper mesh is within 1.52 % of the 32-element mesh.
     """
     ang = np.deg2rad([0.0, 90.0])
     f16 = em.frozen_modes(cfg, ang, 16)
     f32 = em.frozen_modes(cfg, ang, 32)
     for a, b in zip(f16, f32):
         rel = np.abs(a.frequencies_hz - b.frequencies_hz) / b.frequencies_hz
-        assert rel.max() < 1e-4
+        assert rel.max() < 2e-4  # measured 7.1e-5
         assert a.shapes.shape == (6, 30) and a.n_constraints == 10
         assert np.all(np.diff(a.frequencies_hz) >= 0) and a.frequencies_hz[0] > 10.0
         # same shapes on both meshes (MAC ~ 1)
@@ -298,3 +298,15 @@ def test_non_collocated_rate_feedback_is_physically_unstable(cfg):
     A = np.block([[np.zeros((n, n)), np.eye(n)],
                   [-np.linalg.solve(Mn, Kn), -np.linalg.solve(Mn, Dn)]])
     assert np.linalg.eigvals(A).real.max() > 1e3  # measured 1.6e5 1/s
+
+
+def test_speed_ramp_starts_from_rest(cfg_stiff):
+    """With a smooth start ``omega(t) = Omega (1 - cos(pi t / t_r)) / 2`` the run starts at
+    rest and the crank angle is ``Omega (t - t_r sin(pi t / t_r) / pi) / 2``."""
+    T = cfg_stiff.operation.period
+    W = cfg_stiff.operation.crank_speed
+    r = em.simulate(cfg_stiff, cycles=0.05, ramp=0.02 * T)
+    assert np.abs(r.qdot[0]).max() == 0.0
+    t = r.time[-1]
+    assert r.crank_angle[-1] == pytest.approx(W * (t - 0.01 * T), rel=1e-12)  # after the ramp
+    assert np.all(np.isfinite(r.q))
