@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 
@@ -273,8 +274,12 @@ class FeedbackLoop:
             self._rigid = model.rigid_points(model.dof_probes.points, [th], [om])
             self._rigid_t = t
         q, qd = self._native(model, u, ut)
-        v = np.asarray(self.controller(t, th, q[0], qd[0]), float).reshape(-1)
-        if v.shape != (self.n,) or not np.all(np.isfinite(v)):
+        try:
+            v = np.asarray(self.controller(t, th, q[0], qd[0]), float).reshape(-1)
+        except Exception as exc:  # re-raised by integrate() after Exudyn has stopped
+            self.error = exc
+            v = np.zeros(self.n)
+        if self.error is None and (v.shape != (self.n,) or not np.all(np.isfinite(v))):
             self.error = NumericalError(
                 f"controller returned {v!r} at t = {t:g} s (need {self.n} finite voltages)")
             v = np.zeros(self.n)
@@ -322,7 +327,7 @@ def integrate(model: ExudynModel, t_end: float, step: float, loop: FeedbackLoop 
         Uts.append(sd.GetODE2Coordinates_t())
         Vs.append(loop.value.copy() if loop is not None else np.zeros(n_act))
         if progress and len(ts) % report == 0:
-            print(f"exudyn: t = {t:.4f} / {t_end:.4f} s", flush=True)
+            print(f"exudyn: t = {t:.4f} / {t_end:.4f} s", file=sys.stderr, flush=True)
         if not np.all(np.isfinite(u)) or (loop is not None and loop.error is not None):
             return False
         return True

@@ -310,3 +310,29 @@ def test_speed_ramp_starts_from_rest(cfg_stiff):
     t = r.time[-1]
     assert r.crank_angle[-1] == pytest.approx(W * (t - 0.01 * T), rel=1e-12)  # after the ramp
     assert np.all(np.isfinite(r.q))
+
+
+def test_bad_controller_output_raises(cfg_stiff):
+    from native_model.errors import NumericalError
+
+    with pytest.raises(NumericalError):
+        em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: np.zeros(2),
+                    load_jacobian=0)
+
+
+def test_exudyn_model_imports_only_shared_native_modules():
+    """Independence rule: only native_model.parameters, .kinematics and .errors."""
+    import ast
+    from pathlib import Path
+
+    allowed = {"native_model.parameters", "native_model.kinematics", "native_model.errors"}
+    for path in Path(em.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for n in names:
+                if n.startswith("native_model"):
+                    assert n in allowed, f"{path.name} imports {n}"
