@@ -44,6 +44,7 @@ from native_model.parameters import LINK_NAMES, Config, Section
 
 from exudyn_model.mesh import (
     LinkMesh,
+    _translation_label,
     elements_per_link,
     link_mesh,
     native_dof_names,
@@ -490,16 +491,13 @@ def build_linkage(cfg: Config, mesh="paper", crank_angle: float = 0.0, locked: b
                 mbs.SetNodeParameter(node, "initialVelocities",
                                      [v[0, k, 0], v[0, k, 1], sv[0], sv[1]])
 
-    points, spec = [], []
-    for link, kind, k, s in native_nodes(cfg):
-        points.append((link, s))
+    nodes = native_nodes(cfg)
+    points = [(link, s) for link, _kind, _k, s in nodes]
     names = native_dof_names(cfg)
-    # map names -> (probe, component), using each joint's first occurrence for X, Y
+    # name -> (probe, component); a joint's X, Y are read at its first occurrence
     lookup = {}
-    for j, (link, kind, k, s) in enumerate(native_nodes(cfg)):
-        E = cfg.links[link].elements
-        label = {("crank", E): "A", ("coupler", 0): "A", ("coupler", E): "B",
-                 ("follower", E): "B"}.get((link, k), f"{link}.n{k}")
+    for j, (link, _kind, k, _s) in enumerate(nodes):
+        label = _translation_label(cfg, link, k) or f"{link}.n{k}"
         for comp, tag in ((0, "X"), (1, "Y")):
             lookup.setdefault(f"{label}.{tag}", (j, comp))
         lookup[f"{link}.n{k}.phi"] = (j, 2)
