@@ -215,6 +215,20 @@ class FeedbackLoop:
     computed there from that iterate (so the loop is closed *implicitly*, in the same step,
     with no one-step delay) and cached for the other loads of the same evaluation.
 
+    Why this scheme: feedback computed once per step (pre-step user function) and held over
+    the step is an explicit, one-step-delayed loop that excites the kHz element modes even
+    at small collocated gains. Evaluated in the loads, the loop is implicit; with the loads'
+    numerical Jacobian w.r.t. coordinates *and velocities* (``computeLoadsJacobian = 2``,
+    dependencies = every coordinate the native DOF read) Newton converges at useful gains
+    and the added damping equals the exact linear closed-loop value (cantilever test:
+    zeta 0.01051 vs 0.01053). Without the Jacobian Newton fails at such gains. Cost on the
+    paper mesh: about 30 s per crank cycle at T/2000 (vs 0.56 s open loop), since the
+    Jacobian perturbs ~100 coordinates/velocities per update.
+
+    Caveat (physics, not numerics): feedback that is collocated on the native 30-DOF mesh
+    (e.g. the rotation rates of the nodes enclosing a patch) is *not* collocated on this
+    finer mesh, and can be unstable here (spill-over into modes the native model lacks).
+
     Parameters
     ----------
     model_ref : list
