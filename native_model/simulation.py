@@ -34,7 +34,7 @@ from scipy.optimize import linear_sum_assignment
 from native_model.assembly import LinkageModel, assemble, point_displacement
 from native_model.control import ModalController, design
 from native_model.errors import InputError, NumericalError
-from native_model.modes import ComplexModes, complex_modes
+from native_model.modes import ComplexModes, complex_modes, first_order
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class CyclePropagators:
     project: np.ndarray | None
     out_q: np.ndarray
     out_dq: np.ndarray
-    modes: ComplexModes
+    modes: ComplexModes | None
     controller: ModalController | None
     Ssys: np.ndarray
     Ainv_D: np.ndarray
@@ -99,13 +99,15 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     bnd = np.arange(S + 1) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
-    cm = complex_modes(sys_mid)
-    N = model.n_dof
-    Ainv_Q = np.linalg.solve(cm.A, np.concatenate([np.zeros((S, N)), sys_mid.P], 1)[..., None])
-    D = -np.concatenate([np.zeros_like(sys_mid.D_a), sys_mid.D_a], axis=1)
-    Ainv_D = np.linalg.solve(cm.A, D)
-    Ssys = -np.linalg.solve(cm.A, cm.B)
+    # complex modes only where they are used (modal path, controller): the uncontrolled full
+    # path needs no eigen-decomposition
+    cm = complex_modes(sys_mid) if (control or path == "modal") else None
+    A1, B1, Q1, D, _ = first_order(sys_mid)
+    Ainv_Q = np.linalg.solve(A1, Q1[..., None])
+    Ainv_D = np.linalg.solve(A1, D)
+    Ssys = -np.linalg.solve(A1, B1)
     ctrl = design(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction) if control else None
+    N = model.n_dof
     if path == "full":
         Phi, G = _augmented_expm(Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
         gQ, GD = G[:, :, 0], G[:, :, 1:]

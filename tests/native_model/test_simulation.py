@@ -1,0 +1,151 @@
+"""Time-varying solution, controller and periodic steady state (sections 2.2, 3.2, 4)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from native_model.assembly import System, build_model
+from native_model.control import design, target_poles
+from native_model.modes import complex_modes
+from native_model.simulation import march, monodromy, precompute, steady_state
+
+
+@pytest.fixture(scope="module")
+def model(paper_cfg):
+    return build_model(paper_cfg)
+
+
+@pytest.fixture(scope="module")
+def prop_full(model):
+    return precompute(model, 360, control=True, path="full")
+
+
+def test_zero_forcing_stays_zero(prop_full):
+    """Control off and no modal forcing (gQ = 0): the zero start stays exactly zero."""
+    p = replace(prop_full, gQ=np.zeros_like(prop_full.gQ), Phi_cl=None, g_cl=None, Fy=None, v2=None)
+    r = march(p, 2)
+    assert np.all(r.q == 0) and np.all(r.dq == 0)
+
+
+def test_truncated_path_approaches_full_path(model):
+    """The modal path's error against the full path falls as modes are retained, and with
+    all N modes retained the two paths agree to round-off."""
+    full = march(precompute(model, 120, path="full"), 2).q
+    errs = []
+    for nr in (5, 15, 20, model.n_dof):  # measured 0.26, 0.18, 0.09, 2e-9 (coupler midpoint ~ same)
+        q = march(precompute(model, 120, path="modal", retained=nr), 2).q
+        errs.append(np.max(np.abs(q - full)) / np.max(np.abs(full)))
+    assert errs[0] > errs[1] > errs[2] > errs[3]
+    assert errs[3] < 1e-8  # all modes: only round-off of the eigenvector projections
+
+
+@pytest.mark.slow
+def test_results_converge_as_subintervals_double(model):
+    """Constant matrices at each subinterval's mid-angle converge as S doubles.
+
+    Measured on the paper mesh (first cycle of the coupler midpoint, max error over the cycle
+    relative to its peak, against S = 11520): 32 % (S = 360), 25 % (720), 11 % (1440),
+    0.61 % (2880), 0.15 % (5760). The midpoint rule is second order only once
+    omega_max * dt << 1 (omega_max ~ 2.2e5 rad/s, the axial modes): at S = 11520 that product
+    is still ~3, so the observed rate of the last doubling is ~1.6, not 2. Asserted: the
+    successive differences shrink with every doubling from 2880 on, by at least 2x, and the
+    5760 -> 11520 change is below 0.3 % of the peak (measured 0.16 %).
+    """
+    i = [model.mesh.dof("coupler.n2.X"), model.mesh.dof("coupler.n2.Y")]
+    q = {S: march(precompute(model, S, path="full"), 1).q[:: S // 360][:, i] for S in (2880, 5760, 11520)}
+    peak = np.max(np.abs(q[11520]))
+    d1 = np.max(np.abs(q[2880] - q[5760])) / peak
+    d2 = np.max(np.abs(q[5760] - q[11520])) / peak
+    assert d2 < d1 / 2 and d2 < 3e-3, (d1, d2)
+
+
+def test_marched_response_converges_to_monodromy_steady_state(prop_full):
+    """|mu|max^cycles decays below 1e-9 after enough cycles: the march equals the steady cycle."""
+    p = replace(prop_full, Phi_cl=None, g_cl=None, Fy=None, v2=None)
+    ss = steady_state(p)
+    n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
+    r = march(p, n)
+    S = p.subintervals
+    last = r.q[-S - 1:]
+    assert np.allclose(last, ss.response.q, rtol=0, atol=1e-8 * np.abs(ss.response.q).max())
+
+
+def test_closed_loop_steady_state_is_periodic(prop_full):
+    """The unsaturated closed loop's steady state: one more cycle returns to its start."""
+    ss = steady_state(prop_full, controlled=True)
+    Phi, yp = monodromy(prop_full, True)
+    assert np.allclose(Phi @ ss.y0 + yp, ss.y0, atol=1e-12 * np.abs(ss.y0).max())
+    assert ss.floquet_max_abs < steady_state(replace(prop_full, Phi_cl=None)).floquet_max_abs
+
+
+def test_saturation_is_respected(prop_full, paper_cfg):
+    lim = paper_cfg.control.actuator_limit_V
+    r = march(prop_full, 2, limit=lim)
+    assert np.max(np.abs(r.voltages)) <= lim
+    assert r.saturated.any()  # the paper's feedforward alone needs > 500 V (closing note)
+
+
+def _synthetic_system(n_act, seed=0):
+    """A random 4-DOF damped gyroscopic system with n_act actuators (one angle)."""
+    rng = np.random.default_rng(seed)
+    N = 4
+    Q = rng.normal(size=(N, N))
+    M = Q @ Q.T + N * np.eye(N)
+    K = np.diag([1.0, 3.0, 7.0, 12.0]) * 1e4
+    G = rng.normal(size=(N, N)) * 2
+    C = 0.002 * K + (G - G.T)
+    Da = rng.normal(size=(N, n_act))
+    return System(np.zeros(1), 0.0, M[None], C[None], K[None], rng.normal(size=(1, N)),
+                  Da[None], rng.normal(size=(1, 2, N)), K[None], "test", tuple("abcd"))
+
+
+def test_exact_pole_placement_with_enough_actuators():
+    """With as many actuators as controlled complex states Pi_c is square: the least-squares
+    pole shift is exact, and the physical closed loop has exactly the requested poles."""
+    cm = complex_modes(_synthetic_system(n_act=4), track=False)
+    ctrl = design(cm, n_controlled=2, target_damping=0.05, reference_fraction=0.3)
+    want = target_poles(cm.lam[0, :4], 0.05)
+    got = np.linalg.eigvals(np.diag(cm.lam[0, :4]) + cm.Pi[0, :4] @ ctrl.F[0])
+    assert np.allclose(np.sort_complex(got), np.sort_complex(want), rtol=1e-10)
+    S = -np.linalg.solve(cm.A[0], cm.B[0])
+    AD = np.linalg.solve(cm.A[0], -np.concatenate([np.zeros((4, 4)), np.eye(4) @ _synthetic_system(4).D_a[0]]))
+    lam_cl = np.linalg.eigvals(S + AD @ ctrl.Fx[0])
+    for w_ in want:
+        assert np.min(np.abs(lam_cl - w_)) < 1e-8 * abs(w_)
+    # the uncontrolled pairs are untouched (block-triangular closed loop in modal space)
+    for l in cm.lam[0, 4:]:
+        assert np.min(np.abs(lam_cl - l)) < 1e-8 * abs(l)
+
+
+def test_one_actuator_per_pair_shifts_damping_half_way():
+    """A single pair (lambda, conj) and one actuator: Pi_c = [p, conj p]^T, real voltage needs
+    F = [f, conj f], and the least-squares solution of Pi_c F = diag(d, conj d) is p f = d / 2:
+    exactly half the requested shift. (Why the paper's example reaches ~0.02, not 0.03.)"""
+    cm = complex_modes(_synthetic_system(n_act=1, seed=3), track=False)
+    ctrl = design(cm, n_controlled=1, target_damping=0.03, reference_fraction=0.3)
+    lam = cm.lam[0, 0]
+    d = target_poles(np.array([lam]), 0.03)[0] - lam
+    assert cm.Pi[0, 0, 0] * ctrl.F[0, 0, 0] == pytest.approx(d / 2, rel=1e-10)
+
+
+def test_gains_are_invariant_to_eigenvector_phase(model, paper_cfg):
+    """Conjugate-transpose least squares: re-phasing each eigenvector pair (chi -> e^{i a} chi,
+    chi' -> e^{-i a} chi') leaves the physical gain F W_c and v2 unchanged (ERRATA sec. 4)."""
+    from native_model.assembly import assemble
+    cm = complex_modes(assemble(model, [1.1], paper_cfg.operation.crank_speed), track=False)
+    c = paper_cfg.control
+    base = design(cm, c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
+    ph = np.exp(1j * np.random.default_rng(5).uniform(0, 2 * np.pi, cm.lam.shape[1] // 2))
+    f = np.empty(cm.lam.shape[1], complex)
+    f[0::2], f[1::2] = ph, np.conj(ph)
+    cm2 = replace(cm, X=cm.X * f, Xl=cm.Xl / f, Pi=cm.Pi / f[None, :, None], w=cm.w / f, H=cm.H * f)
+    new = design(cm2, c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
+    assert np.allclose(new.Fx, base.Fx, rtol=1e-9, atol=1e-9 * np.abs(base.Fx).max())
+    assert np.allclose(new.v2, base.v2, rtol=1e-9)
+    # with the printed plain transpose the gains do change
+    PiT = cm2.Pi[:, :6, :]
+    Fplain = np.linalg.solve(np.swapaxes(PiT, 1, 2) @ PiT,
+                             np.swapaxes(PiT, 1, 2) @ ((target_poles(cm2.lam[:, :6], 0.03) - cm2.lam[:, :6])[:, :, None] * np.eye(6)))
+    W = np.swapaxes(cm2.Xl[:, :, :6] / cm2.a[:, None, :6], 1, 2) @ cm2.A
+    assert not np.allclose((Fplain @ W).real, base.Fx, rtol=1e-3)
