@@ -179,3 +179,25 @@ def mesh_from_stations(stations: dict, spec: str = "custom", supports: bool = Tr
     element_dofs[element_dofs == ground] = n
     node_dofs = {key: tuple(n if d == ground else d for d in v) for key, v in node_dofs.items()}
     return Mesh(str(spec), stations, tuple(elements), element_dofs, tuple(names), node_dofs)
+
+
+def common_dofs(fine: Mesh, coarse: Mesh) -> np.ndarray:
+    """Indices into ``fine.dof_names`` of the DOF of `coarse`, matched by node station.
+
+    Every node of `coarse` must be a node of `fine` (true for the paper mesh inside any
+    ``N``-mesh with N a multiple of the paper's element counts). Used to compare mode
+    shapes and responses of different meshes (and solvers) on their common nodes.
+    """
+    out = []
+    for name in coarse.dof_names:
+        parts = name.split(".")
+        if len(parts) == 2:  # joint translation A.X, B.Y: the same name in every mesh
+            out.append(fine.dof(name))
+            continue
+        link, node, comp = parts
+        s = coarse.stations[link][int(node[1:])]
+        k = np.flatnonzero(np.abs(fine.stations[link] - s) < NODE_MERGE_TOL)
+        if k.size != 1:
+            raise InputError(f"node {link}.{node} of the {coarse.spec} mesh is not a node of the {fine.spec} mesh")
+        out.append(fine.dof(f"{link}.n{k[0]}.{comp}"))
+    return np.array(out, dtype=int)
