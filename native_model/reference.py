@@ -112,23 +112,31 @@ class QuantitySpec:
     reason: str
 
 
+#: Error of the assembled matrices (relative to their norm) that two sound double-precision
+#: implementations show: round-off, ~1e-14 to 1e-13. The downstream tolerances below assume
+#: it; the low modes amplify it ~1e4 (||K|| / omega_1^2), measured by perturbing every
+#: entry of M, C, K, P, D_a by 1e-12 relative at the reference angles.
+ASSEMBLY_ROUNDOFF = 1e-12
+
 _MATRIX_RTOL = 1e-9
 _MATRIX_REASON = ("round-off of the matrix relative to its norm is ~1e-14; 1e-9 forgives "
                   "a different but exact formulation (quadrature, symbolic, summation order, "
                   "the near-cancelling K - theta'^2 M_spin) and still catches any modelling "
                   "change, which is >= 1e-6 of the norm")
 _EIG_RTOL = 1e-7
-_EIG_REASON = ("double-precision eigen-solvers of this badly scaled pencil (translations m, "
-               "rotations rad, M ~ 1e-1 kg vs rotary terms ~1e-6) agree to ~2e-8 relative; "
-               "1e-7 leaves a factor ~5")
+_EIG_REASON = ("measured: a 1e-12 relative perturbation of the matrices moves the running "
+               "eigenvalues by 1.2e-8 and the frozen frequencies by 1.1e-8 relative (badly scaled "
+               "pencil: m vs rad, ||K|| / omega_1^2 ~ 1e4); the reference agrees with 40-digit "
+               "arithmetic to 7e-12 (tests/native_model/test_modes.py). 1e-7 leaves a factor 8. "
+               "Unbalanced double QZ on (B, A) misses by up to 7e-7 and fails, rightly")
 _GAIN_RTOL = 1e-6
-_GAIN_REASON = ("least-squares gains from eigenvectors and the modal matrices: measured to move "
-                "~1e-9 relative for a 1e-12 perturbation of the assembled matrices (eigenvector "
-                "condition ~1e3), so 1e-6 covers a different eigen-solver with margin")
+_GAIN_REASON = ("measured: a 1e-12 perturbation of the matrices moves Fx by 6.8e-8, F (up to "
+                "column scale) by 5.2e-8, v2 by 5.0e-9, the achieved damping by 2.9e-9 "
+                "(eigenvector condition); 1e-6 leaves a factor >= 15")
 _RESP_RTOL = 1e-6
-_RESP_REASON = ("steady cycle from (I - Phi)^-1 and 360 matrix exponentials: measured to move "
-                "~1e-9 of the channel peak for a 1e-12 perturbation of the matrices; "
-                "1e-6 of the peak covers another expm / solver, far below any modelling change")
+_RESP_REASON = ("measured: a 1e-12 perturbation of the matrices moves the steady cycles by "
+                "<= 3.2e-8 of each channel's peak and the Floquet moduli by <= 3.7e-9 "
+                "((I - Phi)^-1 and 360 matrix exponentials); 1e-6 leaves a factor 30")
 
 _E_Q = ((1, "q"), (2, "q"))
 QUANTITIES = (
@@ -647,6 +655,19 @@ def compare(ref: Bundle, cand: Bundle) -> list[Check]:
             c = reorder(spec, cand.arrays[spec.name], perm)
             checks.append(compare_quantity(spec, ref.arrays[spec.name], c))
     return checks
+
+
+def conditioning_note(checks: list[Check]) -> str:
+    """A hint when a stage after the assembly fails although the assembly agrees loosely."""
+    first = first_failing_stage(checks)
+    if first is None or STAGES.index(first) <= STAGES.index("assembly"):
+        return ""
+    worst = max((c.error for c in checks if c.stage == "assembly"), default=0.0)
+    if worst <= ASSEMBLY_ROUNDOFF:
+        return ""
+    return (f"note: the assembled matrices differ by up to {worst:.1e} of their norm (more than "
+            f"round-off, {ASSEMBLY_ROUNDOFF:.0e}); the modes, gains and responses amplify that "
+            f"~1e4-1e5 times, so look at the assembly first")
 
 
 def first_failing_stage(checks: list[Check]) -> str | None:

@@ -8,7 +8,7 @@ field and what is wrong, printed by the CLI from the :class:`~native_model.error
 from __future__ import annotations
 
 from native_model.reference import (
-    DEFAULT_REFERENCE, compare, first_failing_stage, load_bundle,
+    DEFAULT_REFERENCE, compare, conditioning_note, first_failing_stage, load_bundle,
 )
 
 from crosscheck.commands._common import print_json
@@ -31,7 +31,7 @@ def verify_report(candidate, reference) -> dict:
     checks = compare(ref, cand)
     first = first_failing_stage(checks)
     return {"reference": str(reference), "candidate": str(candidate), "agree": first is None,
-            "first_failing_stage": first,
+            "first_failing_stage": first, "note": conditioning_note(checks),
             "checks": [{"stage": c.stage, "quantity": c.quantity, "max_rel_error": c.error,
                         "tolerance": c.tolerance, "ok": c.ok, "detail": c.detail} for c in checks]}
 
@@ -50,6 +50,8 @@ def format_table(report: dict) -> str:
     else:
         bad = [c["quantity"] for c in report["checks"] if c["stage"] == first and not c["ok"]]
         rows.append(f"first disagreeing stage: {first} ({', '.join(bad)})")
+        if report["note"]:
+            rows.append(report["note"])
     return "\n".join(rows)
 
 
