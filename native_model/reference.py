@@ -632,15 +632,24 @@ def _column_scale_error(c: np.ndarray, r: np.ndarray) -> float:
     return _scaled_error(c * fac[:, None, :] - r, r, (1, 2))
 
 
+def _worst_entry(diff: np.ndarray) -> str:
+    """Where the largest absolute difference sits (reference index order)."""
+    if diff.ndim == 0:
+        return ""
+    return f"largest difference at index {[int(i) for i in np.unravel_index(np.argmax(np.abs(diff)), diff.shape)]}"
+
+
 def compare_quantity(spec: QuantitySpec, ref: np.ndarray, cand: np.ndarray) -> Check:
     """One quantity's check (candidate already in the reference's DOF order)."""
+    detail = ""
     if spec.compare == "paired":
         err = _paired_error(cand, ref)
     elif spec.compare == "column_scale":
         err = _column_scale_error(cand, ref)
     else:
         err = _scaled_error(cand - ref, ref, spec.scale_axes)
-    return Check(spec.stage, spec.name, err, spec.rtol)
+        detail = _worst_entry(cand - ref) if err > spec.rtol else ""
+    return Check(spec.stage, spec.name, err, spec.rtol, detail)
 
 
 def compare(ref: Bundle, cand: Bundle) -> list[Check]:
