@@ -86,8 +86,9 @@ def test_one_perturbed_stiffness_entry_fails_at_assembly(exported, tmp_path, cap
     code, out, _ = verify(cand, path, capsys)
     assert code == 1
     assert "first disagreeing stage: assembly (assembly.K)" in out
-    failing = [line.split()[1] for line in out.splitlines() if line.rstrip().endswith("FAIL")]
+    failing = [line.split()[1] for line in out.splitlines() if "  FAIL" in line]
     assert failing == ["assembly.K"]
+    assert "largest difference at index [3, " in out
 
 
 def test_shuffled_dof_order_with_its_names_passes(exported, tmp_path, capsys):
