@@ -215,3 +215,17 @@ def test_edited_npz_without_new_hash_exits_2(exported, tmp_path, capsys):
     code, _, err = verify(cand, path, capsys)
     assert code == 2
     assert "field arrays_sha256" in err
+
+
+def test_json_report_and_conditioning_note(exported, tmp_path, capsys):
+    """A mode-stage failure after a loose (but passing) assembly points back at the assembly."""
+    path, meta, arrays = exported
+    changed = {"assembly.K": arrays["assembly.K"] * (1 + 1e-10),
+               "complex_modes.eigenvalues": arrays["complex_modes.eigenvalues"] * (1 + 1e-6)}
+    cand = write_candidate(tmp_path / "cand.json", meta, dict(arrays, **changed))
+    code = main(["verify", str(cand), "--reference", str(path), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 1
+    assert report["first_failing_stage"] == "complex_modes"
+    assert "look at the assembly first" in report["note"]
+    assert [c["quantity"] for c in report["checks"] if not c["ok"]] == ["complex_modes.eigenvalues"]
