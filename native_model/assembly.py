@@ -24,7 +24,7 @@ import scipy.linalg
 import scipy.sparse
 
 from native_model.element import (
-    EndMasses, PiezoCoupling, Segment, element_constants, local_matrices,
+    EndMasses, PiezoCoupling, Segment, element_constants_many, local_matrices,
 )
 from native_model.errors import InputError, NumericalError
 from native_model.kinematics import FourBar
@@ -169,12 +169,13 @@ def build_model(cfg: Config, mesh="paper") -> LinkageModel:
     """Mesh the linkage and evaluate every element's motion-independent constants."""
     m = mesh if isinstance(mesh, Mesh) else build_mesh(cfg, mesh)
     acts, sens = list(cfg.actuators), list(cfg.sensors)
-    consts, a_of, s_of = [], [], []
+    inputs, a_of, s_of = [], [], []
     for el in m.elements:
         segs, masses, ea, ai, es, si = _element_inputs(cfg, el, acts, sens)
-        consts.append(element_constants(el.length, segs, masses, ea, es))
+        inputs.append((el.length, segs, masses, ea, es))
         a_of.append(ai)
         s_of.append(si)
+    consts = element_constants_many(inputs)
     return LinkageModel(cfg, m, FourBar.from_config(cfg), tuple(consts), tuple(a_of),
                         tuple(s_of), Scatter.from_dofs(m.element_dofs, m.n_dof))
 

@@ -77,6 +77,9 @@ class ModalController:
 def design(cm: ComplexModes, n_controlled: int, target_damping: float,
            reference_fraction: float) -> ModalController:
     """Design the controller at every crank angle of `cm`."""
+    if np.any(cm.n_pairs < n_controlled):
+        raise NumericalError(f"fewer than {n_controlled} underdamped modes at some crank angle: "
+                             "a controlled mode is overdamped")
     c = slice(0, 2 * n_controlled)
     lam_c = cm.lam[:, c]
     Pi_c = cm.Pi[:, c, :]

@@ -7,6 +7,9 @@ Running complex modes: the first-order form (eq. 20) ``A x' + B x = Q + D v_a``,
 ``Q = {0, P}``, ``D = -{0, D_a}``, ``S = [0, D_s]``. Right eigenvectors ``chi`` of
 ``(lambda A + B) chi = 0`` and left eigenvectors ``chi'`` of ``chi'^T (lambda A + B) = 0``.
 
+Overdamped modes (real eigenvalues, e.g. high modes under stiffness-proportional damping)
+are stored after all pairs, by |lambda|.
+
 Normalisation (the controller gains depend on it, see ERRATA): each right eigenvector is
 scaled so that its displacement part has unit Euclidean norm and its largest displacement
 component is real and positive; each left eigenvector so that ``a_r = chi'_r^T A chi_r = 1``
@@ -59,7 +62,8 @@ class ComplexModes:
     ``lam`` (n, 2N) eigenvalues; ``X`` (n, 2N, 2N) right eigenvectors (columns);
     ``Xl`` (n, 2N, 2N) left eigenvectors (columns, ``chi'``); ``a``, ``b`` (n, 2N) of
     eq. (21); ``Pi`` (n, 2N, n_a); ``w`` (n, 2N); ``H`` (n, n_s, 2N); ``A``, ``B`` the
-    first-order matrices.
+    first-order matrices; ``n_pairs`` (n,) the number of underdamped pairs, stored first
+    (entries ``0 .. 2 n_pairs - 1``); the real (overdamped) eigenvalues follow.
     """
 
     crank_angle: np.ndarray
@@ -73,6 +77,7 @@ class ComplexModes:
     H: np.ndarray
     A: np.ndarray
     B: np.ndarray
+    n_pairs: np.ndarray
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -97,23 +102,39 @@ def first_order(sys_: System):
     return A, B, Q, D, S
 
 
-def _sort_and_normalise(lam: np.ndarray, X: np.ndarray, N: int):
-    """Order pairs by |lambda| (positive imaginary first); normalise as the module says."""
-    order = np.lexsort((-lam.imag, np.round(np.abs(lam), 9)))
-    lam, X = lam[order], X[:, order]
-    pos = lam[0::2]
-    if np.any(pos.imag <= 0) or not np.allclose(lam[1::2], np.conj(pos), rtol=1e-8, atol=1e-8):
-        raise NumericalError("eigenvalues are not all complex-conjugate pairs (overdamped mode?)")
-    Xp = X[:, 0::2]
-    disp = Xp[N:, :]
+#: An eigenvalue whose imaginary part is below this fraction of its modulus is real (an
+#: overdamped mode, e.g. high modes under stiffness-proportional damping).
+REAL_TOL = 1e-9
+
+
+def _normalise_columns(V: np.ndarray, N: int) -> np.ndarray:
+    disp = V[N:, :]
     k = np.argmax(np.abs(disp), axis=0)
     ph = disp[k, np.arange(disp.shape[1])]
-    Xp = Xp / (ph / np.abs(ph)) / np.linalg.norm(disp, axis=0)
-    X = np.empty_like(X)
-    X[:, 0::2], X[:, 1::2] = Xp, np.conj(Xp)
-    lam = np.empty_like(lam)
-    lam[0::2], lam[1::2] = pos, np.conj(pos)
-    return lam, X
+    return V / (ph / np.abs(ph)) / np.linalg.norm(disp, axis=0)
+
+
+def _sort_and_normalise(lam: np.ndarray, X: np.ndarray, N: int):
+    """Underdamped pairs by |lambda| (positive imaginary first), then real (overdamped)
+    eigenvalues by |lambda|; vectors normalised as the module says. Returns
+    ``(lam, X, n_pairs)``."""
+    real = np.abs(lam.imag) <= REAL_TOL * np.abs(lam)
+    pos = np.flatnonzero(~real & (lam.imag > 0))
+    neg = np.flatnonzero(~real & (lam.imag < 0))
+    if len(pos) != len(neg):
+        raise NumericalError("complex eigenvalues do not come in conjugate pairs")
+    pos = pos[np.argsort(np.abs(lam[pos]), kind="stable")]
+    rl = np.flatnonzero(real)
+    rl = rl[np.argsort(np.abs(lam[rl]), kind="stable")]
+    npairs = len(pos)
+    Xp = _normalise_columns(X[:, pos], N)
+    out_lam = np.empty_like(lam)
+    out_X = np.empty_like(X)
+    out_lam[0:2 * npairs:2], out_lam[1:2 * npairs:2] = lam[pos], np.conj(lam[pos])
+    out_X[:, 0:2 * npairs:2], out_X[:, 1:2 * npairs:2] = Xp, np.conj(Xp)
+    out_lam[2 * npairs:] = lam[rl].real
+    out_X[:, 2 * npairs:] = _normalise_columns(X[:, rl].real.astype(complex), N)
+    return out_lam, out_X, npairs
 
 
 def mac(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -140,22 +161,27 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
     lamL_all, Y_all = np.linalg.eig(np.swapaxes(Ssys, 1, 2))
     lams, Xs = np.empty((n, N2), complex), np.empty((n, N2, N2), complex)
     Ys = np.empty((n, N2, N2), complex)
+    n_pairs = np.empty(n, int)
     prev = None
     for i in range(n):
-        lam, X = _sort_and_normalise(lam_all[i], X_all[i], N)
+        lam, X, npr = _sort_and_normalise(lam_all[i], X_all[i], N)
         if track and prev is not None:
-            m = mac(prev, X[N:, 0::2])
-            _, perm = linear_sum_assignment(-m)
-            idx = np.empty(N2, int)
-            idx[0::2], idx[1::2] = 2 * perm, 2 * perm + 1
+            k = min(prev.shape[1], npr)
+            m = mac(prev[:, :k], X[N:, 0:2 * npr:2])
+            _, perm = linear_sum_assignment(-m)            # prev pair j -> current pair perm[j]
+            order = list(perm) + [j for j in range(npr) if j not in set(perm)]
+            idx = np.arange(N2)
+            idx[0:2 * npr:2], idx[1:2 * npr:2] = 2 * np.array(order), 2 * np.array(order) + 1
             lam, X = lam[idx], X[:, idx]
-        prev = X[N:, 0::2]
-        # left eigenvectors of the positive members, matched by eigenvalue
-        _, col = linear_sum_assignment(np.abs(lam[0::2, None] - lamL_all[i][None, :]))
-        Yp = Y_all[i][:, col]
-        Yp = Yp / np.einsum("jr,jr->r", Yp, X[:, 0::2])      # y_r^T chi_r = 1 => a_r = 1
-        Ys[i, :, 0::2], Ys[i, :, 1::2] = Yp, np.conj(Yp)
-        lams[i], Xs[i] = lam, X
+        prev = X[N:, 0:2 * npr:2]
+        # left eigenvectors of the positive pair members and the real modes, by eigenvalue
+        own = np.r_[np.arange(0, 2 * npr, 2), np.arange(2 * npr, N2)]
+        _, col = linear_sum_assignment(np.abs(lam[own, None] - lamL_all[i][None, :]))
+        Yo = Y_all[i][:, col]
+        Yo = Yo / np.einsum("jr,jr->r", Yo, X[:, own])      # y_r^T chi_r = 1 => a_r = 1
+        Ys[i][:, own] = Yo
+        Ys[i][:, 1:2 * npr:2] = np.conj(Yo[:, :npr])
+        lams[i], Xs[i], n_pairs[i] = lam, X, npr
     Xl = np.linalg.solve(np.swapaxes(A, 1, 2), Ys)           # chi' = A^-T y (columns)
     XlT = np.swapaxes(Xl, 1, 2)
     a = np.einsum("nrj,njr->nr", XlT @ A, Xs)
@@ -164,4 +190,4 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
     Pi = W @ D
     w = np.einsum("nrj,nj->nr", W, Q)
     H = S @ Xs
-    return ComplexModes(sys_.crank_angle, lams, Xs, Xl, a, b, Pi, w, H, A, B)
+    return ComplexModes(sys_.crank_angle, lams, Xs, Xl, a, b, Pi, w, H, A, B, n_pairs)

@@ -121,6 +121,9 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         out_dq = np.broadcast_to(eye[:N], (S + 1, N, 2 * N))
         project = None
     else:
+        if np.any(cm.n_pairs < nr):
+            raise NumericalError(f"fewer than {nr} underdamped modes at some crank angle: "
+                                 "the modal path retains pairs only")
         r = slice(0, 2 * nr)
         lam = cm.lam[:, r]
         Pi, wv = cm.Pi[:, r, :], cm.w[:, r]

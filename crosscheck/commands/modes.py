@@ -51,6 +51,8 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
         zetas = [np.zeros(count) for _ in res]
     else:
         cm = complex_modes(assemble(model, t, cfg.operation.crank_speed), track=False)
+        if np.any(cm.n_pairs < count):
+            raise InputError(f"--count: only {cm.n_pairs.min()} underdamped modes at some angle")
         freqs = cm.frequencies_hz[:, 0:2 * count:2]
         zetas = cm.damping_ratios[:, 0:2 * count:2]
     return {"solver": "native", "dof": model.n_dof, "mesh": str(mesh), "frozen": frozen,

@@ -131,3 +131,23 @@ def test_frozen_linkage_frequencies_converge_at_fourth_order(paper_cfg):
         for j in range(3):
             rate = -np.polyfit(np.arange(3), np.log2(d[:, j]), 1)[0]
             assert rate == pytest.approx(4.0, abs=0.3), (angle, j, rate, d[:, j])
+
+
+def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
+    """Stiffness-proportional damping (beta = 2 zeta / omega_1) overdamps the high modes
+    (zeta_i = zeta omega_i / omega_1 > 1): their real eigenvalues follow all pairs, and the
+    bi-orthogonality (21) still holds."""
+    from native_model.parameters import with_overrides
+    cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
+    model = build_model(cfg)
+    cm = complex_modes(assemble(model, [0.3], cfg.operation.crank_speed), track=False)
+    npr = int(cm.n_pairs[0])
+    assert 0 < npr < model.n_dof
+    lam = cm.lam[0]
+    assert np.all(lam[0:2 * npr:2].imag > 0) and np.allclose(lam[1:2 * npr:2], np.conj(lam[0:2 * npr:2]))
+    assert np.all(lam[2 * npr:].imag == 0) and np.all(lam[2 * npr:].real < 0)
+    G = cm.Xl[0].T @ cm.A[0] @ cm.X[0]
+    assert np.max(np.abs(G - np.diag(np.diag(G)))) <= 1e-10
+    # mode 1 has the requested ratio (beta set from the frozen omega_1 at angle 0; at 0.3 rad
+    # and at speed it differs slightly)
+    assert cm.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=0.1)
