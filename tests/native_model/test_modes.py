@@ -150,6 +150,6 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
     # measured 1.6e-10: closely spaced real eigenvalues make their eigenvectors less accurate
     # than the pairs' (4e-11 in test_bi_orthogonality)
     assert np.max(np.abs(G - np.diag(np.diag(G)))) <= 5e-10
-    # mode 1 has the requested ratio (beta set from the frozen omega_1 at angle 0; at 0.3 rad
-    # and at speed it differs slightly)
-    assert cm.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=0.1)
+    # the beta rule: mode 1 of the frozen linkage at crank angle 0 has exactly the ratio
+    cm0 = complex_modes(assemble(model, [0.0], 0.0), track=False)
+    assert cm0.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=1e-9)
