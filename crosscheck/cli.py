@@ -8,14 +8,21 @@ a numerical failure (:class:`~native_model.errors.NumericalError`) exits 3.
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import pkgutil
-import sys
+import os
 
-from native_model.errors import InputError, NumericalError
+# The dense matrices here are small (tens to hundreds of rows): BLAS threads only contend
+# for the two cores (measured 2x slower precompute with threads on). Before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import crosscheck.commands as _commands
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import pkgutil  # noqa: E402
+import sys  # noqa: E402
+
+from native_model.errors import InputError, NumericalError  # noqa: E402
+
+import crosscheck.commands as _commands  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:

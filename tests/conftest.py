@@ -1,5 +1,11 @@
 """Shared fixtures."""
 
+import os
+
+# small dense matrices: BLAS threads only oversubscribe the 2 cores (set before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import pytest
 
 from native_model.parameters import load_config
