@@ -1,0 +1,194 @@
+"""The cross-check report: Markdown with tables, PNG figures, and results.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from crosscheck import figures as figs
+from crosscheck.commands._common import to_jsonable, write_atomic
+
+
+def _fig_frequencies(fr: dict, out: Path) -> Path:
+    plt = figs.plt
+    fine = fr["meshes"][-1]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    a = np.asarray(fr["angles_deg"])
+    for j in range(fr["count"]):
+        axes[0].plot(a, fr["native"][fine][:, j], "k-o", ms=3, lw=0.8, label="native" if j == 0 else None)
+        axes[0].plot(a, fr["exudyn"][fine][:, j], "r--x", ms=4, lw=0.8, label="Exudyn" if j == 0 else None)
+    axes[0].set_yscale("log")
+    axes[0].set_xlabel("crank angle (deg)")
+    axes[0].set_ylabel("frozen natural frequency (Hz)")
+    axes[0].set_title(f"first {fr['count']} modes, mesh {fine}", fontsize=10)
+    axes[0].legend(fontsize=8)
+    d = np.abs(fr["exudyn"][fine] - fr["native"][fine]) / fr["native"][fine]
+    dn = np.abs(fr["exudyn"][fine] - fr["native_no_rotary_inertia"][fine]) / fr["native_no_rotary_inertia"][fine]
+    for j in range(fr["count"]):
+        axes[1].semilogy(a, d[:, j], "-o", ms=3, lw=0.8, label=f"mode {j + 1}")
+        axes[1].semilogy(a, dn[:, j], ":x", ms=3, lw=0.8, color=axes[1].lines[-1].get_color())
+    axes[1].set_xlabel("crank angle (deg)")
+    axes[1].set_ylabel("relative difference")
+    axes[1].set_title("solid: native vs Exudyn; dotted: native without rho*I", fontsize=9)
+    axes[1].legend(fontsize=7, ncol=2)
+    return figs.save(fig, out / "frequencies.png")
+
+
+def _fig_convergence(fr: dict, out: Path) -> Path:
+    plt = figs.plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    meshes = [m for m in fr["meshes"] if m != "paper"]
+    n = np.array([int(m) for m in meshes])
+    lim = 0.5 * (fr["native_no_rotary_inertia_limit"] + fr["exudyn_limit"])
+    for side, style in (("native_no_rotary_inertia", "k-o"), ("exudyn", "r--x")):
+        err = [np.max(np.abs(fr[side][m] - lim) / lim) for m in meshes]
+        ax.loglog(n, err, style, label=side.replace("_", " "))
+    ax.loglog(n, np.max([np.max(np.abs(fr["native_no_rotary_inertia"][meshes[0]] - lim) / lim), 1e-12])
+              * (n / n[0]) ** -4.0, "b:", label="slope -4")
+    ax.set_xlabel("elements per link (+ patch-end nodes)")
+    ax.set_ylabel("max rel. distance to the common limit")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    return figs.save(fig, out / "convergence.png")
+
+
+def _fig_response(unc: dict, out: Path) -> Path:
+    plt = figs.plt
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(unc["time"], unc["native_mid"][:, j] * 1e3, "k-", lw=1.0, label="native KED (full state)")
+        ax.plot(unc["time"], unc["exudyn_mid"][:, j] * 1e3, "r--", lw=1.0, label="Exudyn ANCF")
+        ax.set_ylabel(f"{'XY'[j]} (mm)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"steady uncontrolled cycle, coupler midpoint, {unc['rpm']:g} rpm", fontsize=10)
+    axes[-1].set_xlabel("time in the cycle (s)")
+    return figs.save(fig, out / "response_uncontrolled.png")
+
+
+def _fig_closed_loop(cl: dict, links, out: Path) -> list:
+    plt = figs.plt
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(cl["time"], cl["exudyn_uncontrolled_mid"][:, j] * 1e3, "r:", lw=1.0, label="Exudyn uncontrolled")
+        ax.plot(cl["time"], cl["native_mid"][:, j] * 1e3, "k-", lw=1.0, label="native controlled")
+        ax.plot(cl["time"], cl["exudyn_mid"][:, j] * 1e3, "r--", lw=1.0, label="Exudyn controlled")
+        ax.set_ylabel(f"{'XY'[j]} (mm)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    p1 = figs.save(fig, out / "response_closed_loop.png")
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for i, link in enumerate(links):
+        ax.plot(cl["time"], cl["native_voltages"][:, i], "-", lw=0.9, label=f"native {link}")
+        ax.plot(cl["time"], cl["exudyn_voltages"][:, i], "--", lw=0.9, label=f"Exudyn {link}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("actuator voltage (V)")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    return [p1, figs.save(fig, out / "voltages_closed_loop.png")]
+
+
+def _fig_sweep(sweep: list, out: Path) -> Path:
+    plt = figs.plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rpm = np.array([s["rpm"] for s in sweep])
+    for ax_, st in (("x", "k-o"), ("y", "r--s")):
+        ax.loglog(rpm, [s["nrmse"][ax_] for s in sweep], st, label=f"NRMSE {ax_.upper()}")
+    y0 = sweep[0]["nrmse"]["x"]
+    ax.loglog(rpm, y0 * (rpm / rpm[0]) ** 2, "b:", label="~ speed^2")
+    ax.set_xlabel("crank speed (rpm)")
+    ax.set_ylabel("native vs Exudyn, steady cycle")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    return figs.save(fig, out / "speed_sweep.png")
+
+
+def _table(rows, head) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_report(out: Path, results: dict, data: dict, cfg) -> list:
+    """Write report.md, the figures and results.json into `out`; return the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    fr, unc, cl, sweep = data["frequencies"], data["uncontrolled"], data["closed_loop"], data["sweep"]
+    figures = [_fig_frequencies(fr, out), _fig_convergence(fr, out), _fig_response(unc, out),
+               *_fig_closed_loop(cl, [p.link for p in cfg.actuators], out), _fig_sweep(sweep, out)]
+    checks = results["checks"]
+    n_fail = sum(not c["passed"] for c in checks)
+    md = [f"# flexlink cross-check: native KED model vs Exudyn ({results['settings']['name']})", "",
+          f"**{len(checks) - n_fail} of {len(checks)} checks passed.**" + ("" if not n_fail else " FAILED checks are listed first."), ""]
+    order = sorted(checks, key=lambda c: c["passed"])
+    md.append(_table([[c["name"], "PASS" if c["passed"] else "**FAIL**", f"{c['value']:.3g}", f"{c['tolerance']:.3g}", c["why"]]
+                      for c in order], ["check", "result", "value", "tolerance", "why"]))
+    fine = fr["meshes"][-1]
+    md += ["", "## Frozen frequencies (crank locked, linkage at rest)", "",
+           f"Paired by shape (MAC). Hz at mesh {fine}: native (with rho*I) / native without rho*I / Exudyn.", ""]
+    rows = []
+    for i, a in enumerate(fr["angles_deg"]):
+        rows.append([a] + [f"{fr['native'][fine][i, j]:.3f} / {fr['native_no_rotary_inertia'][fine][i, j]:.3f} / "
+                           f"{fr['exudyn'][fine][i, j]:.3f}" for j in range(fr["count"])])
+    md.append(_table(rows, ["angle (deg)"] + [f"mode {j + 1}" for j in range(fr["count"])]))
+    md += ["", "Largest relative difference per mesh (all angles and modes):", ""]
+    md.append(_table([[m, f"{np.max(np.abs(fr['exudyn'][m] - fr['native'][m]) / fr['native'][m]):.2e}",
+                       f"{np.max(np.abs(fr['exudyn'][m] - fr['native_no_rotary_inertia'][m]) / fr['native_no_rotary_inertia'][m]):.2e}",
+                       f"{fr['mac_min'][m]:.4f}"] for m in fr["meshes"]],
+                     ["mesh", "native vs Exudyn", "native w/o rho*I vs Exudyn", "min MAC"]))
+    md += ["", "The paper mesh of the native model integrates each patch over part of an element; a cubic "
+           "element cannot change its curvature at the patch ends, so that mesh is stiff (its first "
+           "frequency is several % above the converged one). Exudyn's 'paper' mesh has nodes at the "
+           "patch ends. With nodes at the patch ends both models converge at h^4 to the same limit; the "
+           "remaining difference is the rotary inertia (rho*I) that KED includes and the ANCF cable does not.",
+           "", "![frequencies](frequencies.png)", "", "![convergence](convergence.png)", ""]
+    md += ["## Uncontrolled response (stiffness-proportional damping on both sides)", "",
+           f"Mesh {unc['mesh']} (patch-end nodes) on both; native: exact piecewise-constant propagation, "
+           f"S = {unc['native_subintervals']}, steady cycle from the monodromy matrix (largest Floquet "
+           f"multiplier {unc['native_floquet_max_abs']:.3f}); Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
+           f"cycle {unc['exudyn_cycles']} of a run from the same start.", "",
+           _table([[ax.upper(), f"{unc['native_peak_m'][ax] * 1e3:.4f}", f"{unc['exudyn_peak_m'][ax] * 1e3:.4f}",
+                    f"{unc['nrmse'][ax]:.3f}", f"{unc['peak_difference'][ax]:+.3f}", f"{unc['lag_s'][ax] * 1e3:.3f}"]
+                   for ax in "xy"], ["axis", "native peak (mm)", "Exudyn peak (mm)", "NRMSE", "peak diff", "lag (ms)"]),
+           "", "![uncontrolled](response_uncontrolled.png)", ""]
+    md += ["## Speed sweep", "",
+           _table([[f"{s['rpm']:g}", f"{s['nrmse']['x']:.4f}", f"{s['nrmse']['y']:.4f}",
+                    f"{s['native_peak_m']['x'] * 1e3:.4f}", f"{s['exudyn_peak_m']['x'] * 1e3:.4f}",
+                    f"{max(s['sensor_nrmse']):.4f}"] for s in sweep],
+                  ["rpm", "NRMSE X", "NRMSE Y", "native peak X (mm)", "Exudyn peak X (mm)", "max sensor NRMSE"]),
+           "", SWEEP_EXPLANATION, "", "![sweep](speed_sweep.png)", ""]
+    md += ["## Closed loop: native controller on both plants", "",
+           f"Controller designed on the native paper-mesh model (S = {cl['subintervals']} gain sets per cycle, "
+           f"stiffness damping); {cl['cycles']} cycle(s) from the paper's start; actuator limit "
+           f"+-{cl['actuator_limit_V']:g} V (the native plant holds saturated voltages over a subinterval; "
+           "the Exudyn plant evaluates the controller inside every Newton iteration).", "",
+           _table([["native", f"{cl['native_peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{cl['native_peak_m']['controlled']['x'] * 1e3:.4f}",
+                    f"{cl['reduction_of_last_cycle_peak']['native']['x']:.2%}", f"{cl['reduction_of_last_cycle_peak']['native']['y']:.2%}"],
+                   ["Exudyn", f"{cl['exudyn_peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{cl['exudyn_peak_m']['controlled']['x'] * 1e3:.4f}",
+                    f"{cl['reduction_of_last_cycle_peak']['exudyn']['x']:.2%}", f"{cl['reduction_of_last_cycle_peak']['exudyn']['y']:.2%}"]],
+                  ["plant", "uncontrolled peak X (mm)", "controlled peak X (mm)", "reduction X", "reduction Y"]),
+           "", f"Controlled response NRMSE native vs Exudyn: X {cl['response_nrmse']['x']:.3f}, Y {cl['response_nrmse']['y']:.3f}; "
+           f"actuator voltages NRMSE: " + ", ".join(f"{v:.3f}" for v in cl["voltage_nrmse"]) +
+           f"; native saturated fraction {cl['saturated_fraction_native']:.2f}.", "",
+           "![closed loop](response_closed_loop.png)", "", "![voltages](voltages_closed_loop.png)", ""]
+    tm = results["timing_s"]
+    md += ["## Speed", "", _table([[k, f"{v:.3g}"] for k, v in tm["detail"].items()], ["what", "seconds"]),
+           "", f"Native / Exudyn wall time for the same steady uncontrolled cycle: {tm['ratio_native_to_exudyn']:.3g}.", "",
+           "## Versions", "", _table([[k, v] for k, v in results["versions"].items()], ["package", "version"]), ""]
+    write_atomic(out / "report.md", "\n".join(md) + "\n")
+    write_atomic(out / "results.json", json.dumps(to_jsonable(results), indent=2) + "\n")
+    return [out / "report.md", out / "results.json", *figures]
+
+
+SWEEP_EXPLANATION = (
+    "The two models agree where the KED assumptions hold and part with speed. KED linearises the "
+    "elastic motion about the prescribed rigid motion and keeps no geometric stiffness: the axial "
+    "forces that the inertia loads put in the coupler and follower (~ speed^2) change their bending "
+    "stiffness in the nonlinear Exudyn model but not in KED. At 398 rpm the 10th crank harmonic "
+    "(66 Hz) lies inside the band of the first frozen mode over the cycle (65-79 Hz), so the response "
+    "is sensitive to that small frequency shift; at 600 rpm the harmonics sit closer still and the two "
+    "responses part completely. The difference is measured here, not hidden: it is not a tolerance of "
+    "any check; the checks are the low-speed agreement, the phase at the paper's speed, and the growth "
+    "of the difference with speed.")

@@ -1,0 +1,267 @@
+"""The cross-check scenarios: the native KED model against the independent Exudyn model.
+
+Each scenario returns a plain dict of measured data; :mod:`crosscheck.checks` turns them
+into pass/fail checks with their tolerances and reasons, :mod:`crosscheck.report` into the
+report. Settings of a run are a :class:`Settings` (``full`` for ``make run``, ``quick`` for
+the test suite).
+
+Scenarios
+---------
+* frozen frequencies — crank locked, at rest, >= 8 crank angles (4 quick), first 6 modes,
+  both solvers on the paper mesh and refined meshes; modes paired by shape (MAC of the
+  translations at the paper-mesh nodes); the native model also without rotary inertia
+  (the ANCF cable has none), which isolates that one modelling difference.
+* uncontrolled response — steady cycle of the coupler midpoint's elastic X, Y and the sensor
+  voltages, native full state (monodromy) vs Exudyn (marched to steady state), both with
+  stiffness-proportional damping, same start, same mesh (patch-end nodes on both).
+* closed loop — the native controller designed on the native paper-mesh model, run on the
+  native plant and on the Exudyn plant, both from the paper's start.
+* speed sweep — the uncontrolled difference at several crank speeds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from native_model.assembly import assemble, build_model
+from native_model.errors import NumericalError
+from native_model.mesh import build_mesh, common_dofs
+from native_model.modes import frozen_modes as native_frozen_modes
+from native_model.parameters import Config, with_overrides
+from native_model.simulation import (
+    coupler_midpoint_operator, march, precompute, steady_state, without_control,
+)
+
+from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Sizes of one cross-check run."""
+
+    name: str
+    angles_deg: tuple
+    meshes: tuple            # refined meshes (elements per link), ascending, ratio 2
+    modes: int
+    response_mesh: int       # mesh of both response models
+    subintervals: int        # native subintervals per cycle for responses
+    exudyn_cycles: int       # cycles to march Exudyn to its steady state
+    steps_per_cycle: int     # Exudyn time steps per cycle
+    closed_loop_cycles: int
+    control_subintervals: int
+    sweep_rpm: tuple
+
+
+FULL = Settings("full", tuple(range(0, 360, 45)), (8, 16, 32), 6, 4, 1440, 12, 2000, 3, 360,
+                (100.0, 200.0, 398.0, 600.0))
+QUICK = Settings("quick", (0, 90, 180, 270), (8, 16), 6, 2, 720, 8, 2000, 1, 360,
+                 (100.0, 398.0))
+
+
+def stiffness_damped(cfg: Config, rpm: float | None = None) -> Config:
+    """The configuration with the cross-check's damping model (``stiffness``, both sides)."""
+    ops = {} if rpm is None else {"crank_speed_rpm": float(rpm)}
+    return with_overrides(cfg, model={"damping": "stiffness"}, **({"operation": ops} if ops else {}))
+
+
+# --- frozen frequencies -------------------------------------------------------------
+def _native_frozen(cfg: Config, mesh, angles, count):
+    model = build_model(cfg, mesh)
+    idx = common_dofs(model.mesh, build_mesh(cfg))
+    return [(f.frequencies_hz, f.shapes[idx, :]) for f in native_frozen_modes(model, angles, count + 2)]
+
+
+def _translations(cfg: Config) -> np.ndarray:
+    return np.array([not n.endswith(".phi") for n in build_mesh(cfg).dof_names])
+
+
+def frozen_frequencies(cfg: Config, st: Settings, exudyn_cfg: Config | None = None,
+                       progress=print) -> dict:
+    """Frozen frequencies of both solvers per mesh and angle, paired by shape with the native.
+
+    ``exudyn_cfg`` (default `cfg`) lets a test give the Exudyn side a perturbed model.
+    """
+    import exudyn_model as ex
+
+    exudyn_cfg = cfg if exudyn_cfg is None else exudyn_cfg
+    angles = np.radians(np.asarray(st.angles_deg, float))
+    tr = _translations(cfg)
+    no_rot = with_overrides(cfg, model={"rotary_inertia": False})
+    meshes = ("paper",) + tuple(st.meshes)
+    out = {"angles_deg": list(st.angles_deg), "meshes": [str(m) for m in meshes], "count": st.modes,
+           "native": {}, "native_no_rotary_inertia": {}, "exudyn": {}, "mac_min": {}, "timing_s": {}}
+    for mesh in meshes:
+        progress(f"frozen modes, mesh {mesh}")
+        t0 = time.perf_counter()
+        nat = _native_frozen(cfg, mesh, angles, st.modes)
+        nat_nr = _native_frozen(no_rot, mesh, angles, st.modes)
+        t1 = time.perf_counter()
+        exu = ex.frozen_modes(exudyn_cfg, angles, mesh=mesh, count=st.modes + 2)
+        t2 = time.perf_counter()
+        fn, fnr, fe, macs = [], [], [], []
+        for (f_n, s_n), (f_r, _), e in zip(nat, nat_nr, exu):
+            perm, mac = pair_modes(s_n[tr, : st.modes], e.shapes.T[tr])
+            fn.append(f_n[: st.modes])
+            fnr.append(f_r[: st.modes])
+            fe.append(e.frequencies_hz[perm])
+            macs.append(mac.min())
+        key = str(mesh)
+        out["native"][key] = np.array(fn)
+        out["native_no_rotary_inertia"][key] = np.array(fnr)
+        out["exudyn"][key] = np.array(fe)
+        out["mac_min"][key] = float(np.min(macs))
+        out["timing_s"][key] = {"native": t1 - t0, "exudyn": t2 - t1}
+    fine, coarse = str(st.meshes[-1]), str(st.meshes[-2])
+    for side in ("native", "native_no_rotary_inertia", "exudyn"):
+        out[f"{side}_limit"] = richardson_limit(out[side][coarse], out[side][fine])
+        out[f"{side}_error_estimate"] = np.abs(out[f"{side}_limit"] - out[side][fine]) / out[f"{side}_limit"]
+    return out
+
+
+# --- responses ----------------------------------------------------------------------
+def _native_steady(cfg: Config, mesh, S: int) -> dict:
+    t0 = time.perf_counter()
+    model = build_model(cfg, mesh)
+    prop = precompute(model, S, path="full")
+    t1 = time.perf_counter()
+    ss = steady_state(prop)
+    t2 = time.perf_counter()
+    march(prop, 1)
+    t3 = time.perf_counter()
+    ang = np.arange(S) * 2 * np.pi / S
+    mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), ss.response.q[:-1])
+    Ds = assemble(model, ang, cfg.operation.crank_speed, damping="none").D_s
+    vs = np.einsum("nij,nj->ni", Ds, ss.response.q[:-1])
+    T = cfg.operation.period
+    return {"time": np.arange(S) * T / S, "coupler_mid": mid, "sensor_voltages": vs,
+            "floquet_max_abs": ss.floquet_max_abs, "dof": model.n_dof,
+            "timing_s": {"precompute": t1 - t0, "steady_state": t2 - t1, "per_cycle": t3 - t2}}
+
+
+def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, controller=None) -> dict:
+    import exudyn_model as ex
+
+    t0 = time.perf_counter()
+    r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, controller=controller)
+    wall = time.perf_counter() - t0
+    T = cfg.operation.period
+    keep = (r.time >= (cycles - 1) * T - 1e-9 * T) & (r.time < cycles * T - 1e-9 * T)
+    if not np.all(np.isfinite(r.coupler_mid)):
+        raise NumericalError("the Exudyn response became non-finite")
+    return {"time": r.time[keep] - (cycles - 1) * T, "coupler_mid": r.coupler_mid[keep],
+            "sensor_voltages": r.sensor_voltages[keep], "actuator_voltages": r.actuator_voltages[keep],
+            "full": r, "timing_s": {"total": wall, "per_cycle": r.wall_time_s / cycles}}
+
+
+def _on_grid(t_src, y_src, t_dst, period):
+    return np.stack([np.interp(t_dst, t_src, y_src[:, j], period=period) for j in range(y_src.shape[1])], 1)
+
+
+def compare_steady(nat: dict, exu: dict, period: float) -> dict:
+    """Metrics of the Exudyn steady cycle against the native one (native interpolated)."""
+    t = exu["time"]
+    nm = _on_grid(nat["time"], nat["coupler_mid"], t, period)
+    nv = _on_grid(nat["time"], nat["sensor_voltages"], t, period)
+    em, ev = exu["coupler_mid"], exu["sensor_voltages"]
+    dt = t[1] - t[0]
+    return {
+        "nrmse": {"x": nrmse(em[:, 0], nm[:, 0]), "y": nrmse(em[:, 1], nm[:, 1])},
+        "peak_difference": {"x": peak_difference(em[:, 0], nm[:, 0]), "y": peak_difference(em[:, 1], nm[:, 1])},
+        "lag_s": {"x": lag_by_xcorr(em[:, 0], nm[:, 0]) * dt, "y": lag_by_xcorr(em[:, 1], nm[:, 1]) * dt},
+        "sensor_nrmse": [nrmse(ev[:, j], nv[:, j]) for j in range(ev.shape[1])],
+        "native_peak_m": {"x": float(np.abs(nm[:, 0]).max()), "y": float(np.abs(nm[:, 1]).max())},
+        "exudyn_peak_m": {"x": float(np.abs(em[:, 0]).max()), "y": float(np.abs(em[:, 1]).max())},
+        "time": t, "native_mid": nm, "exudyn_mid": em, "native_sensors": nv, "exudyn_sensors": ev,
+    }
+
+
+def uncontrolled_response(cfg: Config, st: Settings, rpm: float | None = None, progress=print) -> dict:
+    """Steady uncontrolled cycle of both solvers (stiffness damping) and their comparison."""
+    c = stiffness_damped(cfg, rpm)
+    progress(f"uncontrolled response at {c.operation.crank_speed_rpm:g} rpm (native)")
+    nat = _native_steady(c, st.response_mesh, st.subintervals)
+    progress(f"uncontrolled response at {c.operation.crank_speed_rpm:g} rpm (Exudyn, {st.exudyn_cycles} cycles)")
+    exu = _exudyn_last_cycle(c, st.response_mesh, st.exudyn_cycles, st.steps_per_cycle)
+    cmp_ = compare_steady(nat, exu, c.operation.period)
+    cmp_.update({"rpm": c.operation.crank_speed_rpm, "mesh": st.response_mesh,
+                 "native_subintervals": st.subintervals, "exudyn_cycles": st.exudyn_cycles,
+                 "exudyn_steps_per_cycle": st.steps_per_cycle, "native_floquet_max_abs": nat["floquet_max_abs"],
+                 "timing_s": {"native": nat["timing_s"], "exudyn": exu["timing_s"]}})
+    return cmp_
+
+
+def speed_sweep(cfg: Config, st: Settings, done: dict | None = None, progress=print) -> list:
+    """Uncontrolled difference at each speed of ``st.sweep_rpm`` (reusing `done` by rpm)."""
+    done = done or {}
+    out = []
+    for rpm in st.sweep_rpm:
+        r = done.get(rpm) or uncontrolled_response(cfg, st, rpm, progress)
+        out.append({k: r[k] for k in ("rpm", "nrmse", "peak_difference", "lag_s", "native_peak_m",
+                                      "exudyn_peak_m", "sensor_nrmse")})
+    return out
+
+
+def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
+    """The native controller (paper mesh) on the native plant and on the Exudyn plant."""
+    c = stiffness_damped(cfg)
+    S = st.control_subintervals
+    lim = c.control.actuator_limit_V
+    progress("closed loop: native controller design and native plant")
+    model = build_model(c, "paper")
+    prop = precompute(model, S, control=True, path="full")
+    Fx, v2 = prop.controller.Fx, prop.controller.v2
+    n = st.closed_loop_cycles
+    ang = np.arange(S) * 2 * np.pi / S
+    Cmid = coupler_midpoint_operator(model, ang)
+    T = c.operation.period
+    native = {}
+    for name, p in (("controlled", prop), ("uncontrolled", None)):
+        r = march(prop if p is not None else without_control(prop), n, lim if p is not None else None)
+        k = np.arange(r.q.shape[0]) % S
+        native[name] = {"time": r.time, "coupler_mid": np.einsum("nij,nj->ni", Cmid[k], r.q),
+                        "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
+
+    def controller(t, crank_angle, q, qdot):
+        k = int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
+        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
+
+    progress(f"closed loop: Exudyn plant, {n} cycle(s) (feedback inside every Newton iteration)")
+    exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, controller)
+    progress("closed loop: Exudyn plant, uncontrolled")
+    exu_u = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle)
+    rc, ru = exu_c["full"], exu_u["full"]
+    last_n = native["controlled"]["time"] >= (n - 1) * T - 1e-9 * T
+    last_e = rc.time >= (n - 1) * T - 1e-9 * T
+
+    def peak(a):
+        return {"x": float(np.abs(a[:, 0]).max()), "y": float(np.abs(a[:, 1]).max())}
+
+    red = {
+        "native": {ax: 1 - peak(native["controlled"]["coupler_mid"][last_n])[ax]
+                   / peak(native["uncontrolled"]["coupler_mid"][last_n])[ax] for ax in "xy"},
+        "exudyn": {ax: 1 - peak(rc.coupler_mid[last_e])[ax] / peak(ru.coupler_mid[last_e])[ax] for ax in "xy"},
+    }
+    te = rc.time
+    nv = np.stack([np.interp(te, native["controlled"]["time"], native["controlled"]["voltages"][:, j])
+                   for j in range(len(c.actuators))], 1)
+    nm = np.stack([np.interp(te, native["controlled"]["time"], native["controlled"]["coupler_mid"][:, j])
+                   for j in range(2)], 1)
+    return {
+        "cycles": n, "subintervals": S, "actuator_limit_V": lim,
+        "reduction_of_last_cycle_peak": red,
+        "native_peak_m": {"controlled": peak(native["controlled"]["coupler_mid"][last_n]),
+                          "uncontrolled": peak(native["uncontrolled"]["coupler_mid"][last_n])},
+        "exudyn_peak_m": {"controlled": peak(rc.coupler_mid[last_e]), "uncontrolled": peak(ru.coupler_mid[last_e])},
+        "response_nrmse": {"x": nrmse(rc.coupler_mid[:, 0], nm[:, 0]), "y": nrmse(rc.coupler_mid[:, 1], nm[:, 1])},
+        "voltage_nrmse": [nrmse(rc.actuator_voltages[:, j], nv[:, j]) for j in range(nv.shape[1])],
+        "max_abs_voltage_V": {"native": float(np.abs(native["controlled"]["voltages"]).max()),
+                              "exudyn": float(np.abs(rc.actuator_voltages).max())},
+        "saturated_fraction_native": native["controlled"]["saturated_fraction"],
+        "exudyn_finite": bool(np.all(np.isfinite(rc.q))),
+        "time": te, "native_mid": nm, "exudyn_mid": rc.coupler_mid, "exudyn_uncontrolled_mid": ru.coupler_mid,
+        "native_voltages": nv, "exudyn_voltages": rc.actuator_voltages,
+        "timing_s": {"exudyn_per_cycle": exu_c["timing_s"]["per_cycle"]},
+    }
