@@ -169,7 +169,9 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
                    ["Exudyn", f"{cl['exudyn_peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{cl['exudyn_peak_m']['controlled']['x'] * 1e3:.4f}",
                     f"{cl['reduction_of_last_cycle_peak']['exudyn']['x']:.2%}", f"{cl['reduction_of_last_cycle_peak']['exudyn']['y']:.2%}"]],
                   ["plant", "uncontrolled peak X (mm)", "controlled peak X (mm)", "reduction X", "reduction Y"]),
-           "", f"Controlled response NRMSE native vs Exudyn: X {cl['response_nrmse']['x']:.3f}, Y {cl['response_nrmse']['y']:.3f}; "
+           "", f"Controlled response NRMSE native vs Exudyn: X {cl['response_nrmse']['x']:.3f}, Y {cl['response_nrmse']['y']:.3f} "
+           f"(uncontrolled over the same cycles: X {cl['uncontrolled_response_nrmse']['x']:.3f}, "
+           f"Y {cl['uncontrolled_response_nrmse']['y']:.3f}: the plants differ as in the speed sweep); "
            f"actuator voltages NRMSE: " + ", ".join(f"{v:.3f}" for v in cl["voltage_nrmse"]) +
            f"; native saturated fraction {cl['saturated_fraction_native']:.2f}.", "",
            "![closed loop](response_closed_loop.png)", "", "![voltages](voltages_closed_loop.png)", ""]

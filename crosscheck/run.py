@@ -69,7 +69,7 @@ def run_crosscheck(cfg: Config, settings: sc.Settings, out, progress=None, exudy
                                                  "native_peak_m", "exudyn_peak_m", "native_floquet_max_abs")},
             "speed_sweep": sweep,
             "closed_loop": {k: cl[k] for k in ("cycles", "reduction_of_last_cycle_peak", "native_peak_m", "exudyn_peak_m",
-                                               "response_nrmse", "voltage_nrmse", "max_abs_voltage_V",
+                                               "response_nrmse", "uncontrolled_response_nrmse", "voltage_nrmse", "max_abs_voltage_V",
                                                "saturated_fraction_native")},
         },
         "timing_s": timing,

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from native_model.assembly import assemble, build_model
-from native_model.errors import NumericalError
-from native_model.mesh import build_mesh, common_dofs
+from native_model.errors import InputError, NumericalError
+from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
 from native_model.simulation import (
@@ -59,6 +59,16 @@ FULL = Settings("full", tuple(range(0, 360, 45)), (8, 16, 32), 6, 4, 1440, 12, 2
                 (100.0, 200.0, 398.0, 600.0))
 QUICK = Settings("quick", (0, 90, 180, 270), (8, 16), 6, 2, 720, 8, 2000, 1, 360,
                  (100.0, 398.0))
+
+
+def exudyn_paper_stations(cfg: Config) -> dict:
+    """Stations of the Exudyn 'paper' mesh: the paper's nodes plus every patch end."""
+    out = {}
+    for link in ("crank", "coupler", "follower"):
+        s = np.concatenate([link_stations(cfg, link, "paper"),
+                            [x for p in cfg.patches_on(link) for x in (p.start, p.end)]])
+        out[link] = np.unique(np.round(s, 12))
+    return out
 
 
 def stiffness_damped(cfg: Config, rpm: float | None = None) -> Config:
@@ -210,23 +220,39 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     S = st.control_subintervals
     lim = c.control.actuator_limit_V
     progress("closed loop: native controller design and native plant")
-    model = build_model(c, "paper")
-    prop = precompute(model, S, control=True, path="full")
-    Fx, v2 = prop.controller.Fx, prop.controller.v2
+    design_model = build_model(c, "paper")
+    ctrl = precompute(design_model, S, control=True, path="full").controller
+    Fx, v2 = ctrl.Fx, ctrl.v2
+    # the native plant on the same nodes as the Exudyn plant (paper nodes + patch ends); the
+    # controller reads the paper-node DOF of its state
+    plant = build_model(c, mesh_from_stations(exudyn_paper_stations(c), "paper+patch-ends"))
+    idx = common_dofs(plant.mesh, design_model.mesh)
+    Nf, Nc = plant.n_dof, design_model.n_dof
+    # the plant is propagated with the response scenario's finer subintervals (S = 360 is
+    # not converged for a transient, see tests/native_model/test_simulation.py); the gain
+    # schedule stays the controller's: S/360 plant subintervals share one gain set
+    Sp = st.subintervals
+    if Sp % S:
+        raise InputError(f"response subintervals {Sp} must be a multiple of the control subintervals {S}")
+    rep = Sp // S
+    Fx_plant = np.zeros((Sp, Fx.shape[1], 2 * Nf))
+    Fx_plant[:, :, idx] = np.repeat(Fx[:, :, :Nc], rep, axis=0)
+    Fx_plant[:, :, Nf + idx] = np.repeat(Fx[:, :, Nc:], rep, axis=0)
+    prop = precompute(plant, Sp, control=True, path="full", gains=(Fx_plant, np.repeat(v2, rep, axis=0)))
     n = st.closed_loop_cycles
-    ang = np.arange(S) * 2 * np.pi / S
-    Cmid = coupler_midpoint_operator(model, ang)
+    ang = np.arange(Sp) * 2 * np.pi / Sp
+    Cmid = coupler_midpoint_operator(plant, ang)
     T = c.operation.period
     native = {}
     for name, p in (("controlled", prop), ("uncontrolled", None)):
         r = march(prop if p is not None else without_control(prop), n, lim if p is not None else None)
-        k = np.arange(r.q.shape[0]) % S
+        k = np.arange(r.q.shape[0]) % Sp
         native[name] = {"time": r.time, "coupler_mid": np.einsum("nij,nj->ni", Cmid[k], r.q),
                         "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
 
     def controller(t, crank_angle, q, qdot):
         k = int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
-        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
+        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)  # paper-node state
 
     progress(f"closed loop: Exudyn plant, {n} cycle(s) (feedback inside every Newton iteration)")
     exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, controller)
@@ -256,6 +282,8 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
                           "uncontrolled": peak(native["uncontrolled"]["coupler_mid"][last_n])},
         "exudyn_peak_m": {"controlled": peak(rc.coupler_mid[last_e]), "uncontrolled": peak(ru.coupler_mid[last_e])},
         "response_nrmse": {"x": nrmse(rc.coupler_mid[:, 0], nm[:, 0]), "y": nrmse(rc.coupler_mid[:, 1], nm[:, 1])},
+        "uncontrolled_response_nrmse": {ax: nrmse(ru.coupler_mid[:, j], np.interp(
+            te, native["uncontrolled"]["time"], native["uncontrolled"]["coupler_mid"][:, j])) for j, ax in enumerate("xy")},
         "voltage_nrmse": [nrmse(rc.actuator_voltages[:, j], nv[:, j]) for j in range(nv.shape[1])],
         "max_abs_voltage_V": {"native": float(np.abs(native["controlled"]["voltages"]).max()),
                               "exudyn": float(np.abs(rc.actuator_voltages).max())},

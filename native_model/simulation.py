@@ -80,8 +80,15 @@ def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
 
 
 def precompute(model: LinkageModel, subintervals: int | None = None, control: bool = False,
-               path: str = "full", retained: int | None = None) -> CyclePropagators:
-    """Build the propagators of one crank cycle (see :class:`CyclePropagators`)."""
+               path: str = "full", retained: int | None = None,
+               gains: tuple | None = None) -> CyclePropagators:
+    """Build the propagators of one crank cycle (see :class:`CyclePropagators`).
+
+    ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
+    ``v = Fx[k] x + v2[k]`` (arrays (S, n_a, 2N) and (S, n_a)) instead of designing one on
+    this model: e.g. a controller designed on a coarser mesh, mapped onto this one
+    (full path only).
+    """
     cfg = model.cfg
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     if S < 4:
@@ -101,19 +108,23 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     sys_mid = assemble(model, mid, w)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
-    cm = complex_modes(sys_mid) if (control or path == "modal") else None
+    cm = complex_modes(sys_mid) if ((control and gains is None) or path == "modal") else None
     A1, B1, Q1, D, _ = first_order(sys_mid)
     Ainv_Q = np.linalg.solve(A1, Q1[..., None])
     Ainv_D = np.linalg.solve(A1, D)
     Ssys = -np.linalg.solve(A1, B1)
-    ctrl = design(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction) if control else None
+    if gains is not None and (path != "full" or not control):
+        raise InputError("gains need control=True and the full path")
+    ctrl = None
+    if control and gains is None:
+        ctrl = design(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
     N = model.n_dof
     if path == "full":
         Phi, G = _augmented_expm(Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
         gQ, GD = G[:, :, 0], G[:, :, 1:]
         Phi_cl = g_cl = Fy = v2 = None
         if control:
-            Fy, v2 = ctrl.Fx, ctrl.v2
+            Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
             Phi_cl, g = _augmented_expm(Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
             g_cl = g[:, :, 0]
         eye = np.eye(2 * N)
