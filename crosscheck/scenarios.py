@@ -214,15 +214,32 @@ def speed_sweep(cfg: Config, st: Settings, done: dict | None = None, progress=pr
     return out
 
 
+def paper_mesh_controller(cfg: Config, S: int):
+    """The native controller designed on the paper mesh, as gains and as a callback.
+
+    Returns ``(model, Fx, v2, controller)``; ``controller(t, crank_angle, q, qdot)`` takes the
+    elastic state at the paper-mesh DOF (native names and order) and returns the saturated
+    voltages of the gain set of the subinterval containing the crank angle.
+    """
+    model = build_model(cfg, "paper")
+    ctrl = precompute(model, S, control=True, path="full").controller
+    Fx, v2 = ctrl.Fx, ctrl.v2
+    lim = cfg.control.actuator_limit_V
+
+    def controller(t, crank_angle, q, qdot):
+        k = int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
+        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
+
+    return model, Fx, v2, controller
+
+
 def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     """The native controller (paper mesh) on the native plant and on the Exudyn plant."""
     c = stiffness_damped(cfg)
     S = st.control_subintervals
     lim = c.control.actuator_limit_V
     progress("closed loop: native controller design and native plant")
-    design_model = build_model(c, "paper")
-    ctrl = precompute(design_model, S, control=True, path="full").controller
-    Fx, v2 = ctrl.Fx, ctrl.v2
+    design_model, Fx, v2, controller = paper_mesh_controller(c, S)
     # the native plant on the same nodes as the Exudyn plant (paper nodes + patch ends); the
     # controller reads the paper-node DOF of its state
     plant = build_model(c, mesh_from_stations(exudyn_paper_stations(c), "paper+patch-ends"))
@@ -249,10 +266,6 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
         k = np.arange(r.q.shape[0]) % Sp
         native[name] = {"time": r.time, "coupler_mid": np.einsum("nij,nj->ni", Cmid[k], r.q),
                         "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
-
-    def controller(t, crank_angle, q, qdot):
-        k = int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
-        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)  # paper-node state
 
     progress(f"closed loop: Exudyn plant, {n} cycle(s) (feedback inside every Newton iteration)")
     exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, controller)

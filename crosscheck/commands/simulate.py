@@ -103,8 +103,9 @@ def run(args) -> int:
         for name in ("uncontrolled", "controlled"):
             if name in results:
                 m = results[name]
+                fl = m.get("floquet_max_abs")
                 print(f"{name:>12}: steady peak X {m['steady_peak_m']['x'] * 1e3:.4f} mm, "
-                      f"Y {m['steady_peak_m']['y'] * 1e3:.4f} mm; Floquet max |mu| "
-                      f"{m.get('floquet_max_abs', float('nan')):.4f}")
+                      f"Y {m['steady_peak_m']['y'] * 1e3:.4f} mm ({m['steady_source']})"
+                      + ("" if fl is None else f"; Floquet max |mu| {fl:.4f}"))
         print("wrote " + ", ".join(str(p) for p in paths), file=sys.stderr)
     return 0
