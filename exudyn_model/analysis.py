@@ -20,6 +20,11 @@ SPECTRAL_RADIUS = 0.85
 #: Newton tolerance (relative and absolute). With EA ~ 5e6 N a tolerance of 1e-8 does not
 #: converge in double precision; 1e-6 does and is far below the measured elastic motion.
 NEWTON_TOLERANCE = 1e-6
+#: Static Newton tolerance (relative; absolute 1 % of it). The static solve converges
+#: quadratically: at 1e-4 the coupler-midpoint deflection of meshes 8, 16, 32 is identical
+#: to 11 digits, while 1e-6 stalls on the residual's round-off floor (EA ~ 5e6 N) from
+#: mesh 16 (measured).
+STATIC_NEWTON_TOLERANCE = 1e-4
 #: Default time steps per crank cycle (T/2000).
 STEPS_PER_CYCLE = 2000
 
@@ -148,7 +153,7 @@ def static_response(cfg: Config, crank_angle: float, actuator_link: str, volts: 
 def solve_static(model: ExudynModel) -> np.ndarray:
     """Nonlinear static solution of an assembled model (one load step); ODE2 coordinates.
 
-    Newton tolerances: :data:`NEWTON_TOLERANCE` relative, 1 % of it absolute (the
+    Newton tolerances: :data:`STATIC_NEWTON_TOLERANCE` relative, 1 % of it absolute (the
     residual's scale is that of the link forces, N).
 
     Raises
@@ -157,8 +162,8 @@ def solve_static(model: ExudynModel) -> np.ndarray:
         If Newton fails or the solution is not finite.
     """
     ss = solver_settings(1.0, 1.0, spectral_radius=SPECTRAL_RADIUS, tolerance=NEWTON_TOLERANCE)
-    ss.staticSolver.newton.relativeTolerance = NEWTON_TOLERANCE
-    ss.staticSolver.newton.absoluteTolerance = NEWTON_TOLERANCE * 1e-2
+    ss.staticSolver.newton.relativeTolerance = STATIC_NEWTON_TOLERANCE
+    ss.staticSolver.newton.absoluteTolerance = STATIC_NEWTON_TOLERANCE * 1e-2
     ss.staticSolver.numberOfLoadSteps = 1
     try:
         ok = model.mbs.SolveStatic(ss)
