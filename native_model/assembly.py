@@ -165,16 +165,23 @@ class Scatter:
         return np.asarray(self.vector_op @ vecs.reshape(n, -1).T).T[:, :-1]
 
 
-def build_model(cfg: Config, mesh="paper") -> LinkageModel:
-    """Mesh the linkage and evaluate every element's motion-independent constants."""
-    m = mesh if isinstance(mesh, Mesh) else build_mesh(cfg, mesh)
+def element_inputs(cfg: Config, mesh: Mesh):
+    """Per element the arguments of :func:`element_constants_many` and the global indices
+    of its actuator and sensor rows: ``(inputs, actuator_of, sensor_of)``."""
     acts, sens = list(cfg.actuators), list(cfg.sensors)
     inputs, a_of, s_of = [], [], []
-    for el in m.elements:
+    for el in mesh.elements:
         segs, masses, ea, ai, es, si = _element_inputs(cfg, el, acts, sens)
         inputs.append((el.length, segs, masses, ea, es))
         a_of.append(ai)
         s_of.append(si)
+    return inputs, a_of, s_of
+
+
+def build_model(cfg: Config, mesh="paper") -> LinkageModel:
+    """Mesh the linkage and evaluate every element's motion-independent constants."""
+    m = mesh if isinstance(mesh, Mesh) else build_mesh(cfg, mesh)
+    inputs, a_of, s_of = element_inputs(cfg, m)
     consts = element_constants_many(inputs)
     return LinkageModel(cfg, m, FourBar.from_config(cfg), tuple(consts), tuple(a_of),
                         tuple(s_of), Scatter.from_dofs(m.element_dofs, m.n_dof))

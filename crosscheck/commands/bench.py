@@ -39,16 +39,14 @@ def median_time(fn, repeats: int) -> float:
 
 def bench(cfg, repeats=5, meshes=("paper", "2", "4", "8"), subintervals=(180, 360, 720, 1440)) -> dict:
     """The timings (seconds) as a dict."""
-    from native_model.assembly import _element_inputs, assemble, build_model
+    from native_model.assembly import assemble, build_model, element_inputs
     from native_model.element import element_constants_many, local_matrices
     from native_model.simulation import march, precompute, steady_state
 
     S = cfg.simulation.subintervals
     w = cfg.operation.crank_speed
     model = build_model(cfg)
-    acts, sens = list(cfg.actuators), list(cfg.sensors)
-    inputs = [(el.length, *(lambda r: (r[0], r[1], r[2], r[4]))(_element_inputs(cfg, el, acts, sens)))
-              for el in model.mesh.elements]
+    inputs = element_inputs(cfg, model.mesh)[0]
     ang = (np.arange(S) + 0.5) * 2 * np.pi / S
     frames = [model.fourbar.frame(el.link, el.s0, ang, w) for el in model.mesh.elements]
 
