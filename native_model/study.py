@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from native_model.assembly import LinkageModel, assemble, build_model
-from native_model.errors import InputError
+from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config
 from native_model.simulation import (
     CyclePropagators, Response, closed_loop_poles, coupler_midpoint_operator, march,
@@ -90,6 +90,38 @@ def _control_metrics(cfg: Config, prop: CyclePropagators, resp: Response, ss_v: 
     }
 
 
+#: A saturating loop is steady when one more cycle changes the coupler midpoint by less
+#: than this fraction of its peak (the periodic limit of the clipped loop has no closed form).
+STEADY_CHANGE = 1e-4
+#: Cycles marched at most in search of the saturating loop's periodic cycle.
+STEADY_MAX_CYCLES = 200
+
+
+def saturated_steady_cycle(prop: CyclePropagators, resp: Response, Cmid: np.ndarray,
+                           limit: float) -> tuple[np.ndarray, int]:
+    """March a saturating closed loop on from the end of `resp` until one cycle repeats the
+    previous one (to :data:`STEADY_CHANGE` of its peak); return that cycle's coupler
+    midpoint (S + 1 boundaries) and the number of extra cycles.
+
+    Raises
+    ------
+    NumericalError
+        If no periodic cycle is reached within :data:`STEADY_MAX_CYCLES`.
+    """
+    S = prop.subintervals
+    k = np.arange(S + 1) % S
+    y = np.concatenate([resp.dq[-1], resp.q[-1]])
+    prev = None
+    for n in range(1, STEADY_MAX_CYCLES + 1):
+        r = march(prop, 1, limit, y0=y)
+        mid = np.einsum("nij,nj->ni", Cmid[k], r.q)
+        if prev is not None and np.max(np.abs(mid - prev)) <= STEADY_CHANGE * np.max(np.abs(mid)):
+            return mid, n
+        prev = mid
+        y = np.concatenate([r.dq[-1], r.q[-1]])
+    raise NumericalError(f"the saturating closed loop reached no periodic cycle in {STEADY_MAX_CYCLES} cycles")
+
+
 def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
               subintervals: int | None = None, path: str = "full", mesh="paper",
               progress=None) -> Study:
@@ -138,8 +170,11 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         if on:
             m.update(_control_metrics(cfg, prop, resp, ss.response.voltages))
             if m["steady_state_saturates"]:
-                m["steady_source"] = "last marched cycle (the unsaturated periodic loop exceeds the actuator limit)"
-                m.update(peak_rms(mid[last]))
+                scyc, n_more = saturated_steady_cycle(p, resp, Cmid, limit)
+                m["steady_source"] = (f"marched to a periodic cycle ({cycles + n_more} cycles in all): the "
+                                      "unsaturated periodic loop exceeds the actuator limit")
+                m["steady_cycles_needed"] = cycles + n_more
+                m.update(peak_rms(scyc))
             else:
                 m["steady_source"] = "monodromy (unsaturated closed loop)"
                 m.update(peak_rms(smid))

@@ -149,3 +149,20 @@ def test_gains_are_invariant_to_eigenvector_phase(model, paper_cfg):
                              np.swapaxes(PiT, 1, 2) @ ((target_poles(cm2.lam[:, :6], 0.03) - cm2.lam[:, :6])[:, :, None] * np.eye(6)))
     W = np.swapaxes(cm2.Xl[:, :, :6] / cm2.a[:, None, :6], 1, 2) @ cm2.A
     assert not np.allclose((Fplain @ W).real, base.Fx, rtol=1e-3)
+
+
+def test_saturating_loop_steady_cycle_repeats(model, prop_full, paper_cfg):
+    """The periodic cycle found for the saturating loop repeats itself (to STEADY_CHANGE)."""
+    from native_model.simulation import coupler_midpoint_operator
+    from native_model.study import STEADY_CHANGE, saturated_steady_cycle
+    lim = paper_cfg.control.actuator_limit_V
+    S = prop_full.subintervals
+    Cmid = coupler_midpoint_operator(model, np.arange(S) * 2 * np.pi / S)
+    r = march(prop_full, 2, lim)
+    cyc, n = saturated_steady_cycle(prop_full, r, Cmid, lim)
+    r2 = march(prop_full, 2 + n, lim)
+    last = np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], r2.q[-S - 1:])
+    assert np.max(np.abs(last - cyc)) <= 1e-9 * np.max(np.abs(cyc))  # the same march, replayed
+    r3 = march(prop_full, 3 + n, lim)
+    nxt = np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], r3.q[-S - 1:])
+    assert np.max(np.abs(nxt - cyc)) <= 2 * STEADY_CHANGE * np.max(np.abs(cyc))
