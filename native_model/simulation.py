@@ -25,6 +25,7 @@ multipliers are the eigenvalues of ``Phi`` (stable iff all ``|mu| < 1``).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -120,13 +121,16 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         ctrl = design(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
     N = model.n_dof
     if path == "full":
-        Phi, G = _augmented_expm(Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
-        gQ, GD = G[:, :, 0], G[:, :, 1:]
         Phi_cl = g_cl = Fy = v2 = None
-        if control:
-            Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
-            Phi_cl, g = _augmented_expm(Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
-            g_cl = g[:, :, 0]
+        with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
+            open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
+            if control:
+                Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
+                closed = pool.submit(_augmented_expm, Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
+                Phi_cl, g = closed.result()
+                g_cl = g[:, :, 0]
+            Phi, G = open_loop.result()
+        gQ, GD = G[:, :, 0], G[:, :, 1:]
         eye = np.eye(2 * N)
         out_q = np.broadcast_to(eye[N:], (S + 1, N, 2 * N))
         out_dq = np.broadcast_to(eye[:N], (S + 1, N, 2 * N))
