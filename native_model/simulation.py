@@ -105,7 +105,6 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     w = cfg.operation.crank_speed
     dt = cfg.operation.period / S
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-    bnd = np.arange(S + 1) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition

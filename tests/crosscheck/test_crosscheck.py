@@ -4,10 +4,8 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
-from native_model.parameters import with_overrides
 
 from crosscheck import checks as ck
 from crosscheck import scenarios as sc

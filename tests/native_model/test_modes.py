@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 from native_model.assembly import assemble, build_model
 from native_model.mesh import bisected_stations, mesh_from_stations
