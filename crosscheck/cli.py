@@ -52,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     except NumericalError as exc:
         print(f"flexlink {args.command}: numerical failure: {exc}", file=sys.stderr)
         return 3
+    except BrokenPipeError:  # stdout piped into a reader that stopped early (e.g. `head`)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":
