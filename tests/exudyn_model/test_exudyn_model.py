@@ -1,4 +1,4 @@
-"""Verification of the Exudyn ANCF model of the flexible four-bar (issue 6).
+"""Verification of the Exudyn ANCF model of the flexible four-bar.
 
 Every test runs Exudyn and is marked ``exudyn``. Tolerances are the measured values
 (written beside each check) with a margin; they are never loosened to pass.
