@@ -247,7 +247,7 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     Nf, Nc = plant.n_dof, design_model.n_dof
     # the plant is propagated with the response scenario's finer subintervals (S = 360 is
     # not converged for a transient, see tests/native_model/test_simulation.py); the gain
-    # schedule stays the controller's: S/360 plant subintervals share one gain set
+    # schedule stays the controller's: Sp/S plant subintervals share one gain set
     Sp = st.subintervals
     if Sp % S:
         raise InputError(f"response subintervals {Sp} must be a multiple of the control subintervals {S}")
@@ -261,8 +261,8 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     Cmid = coupler_midpoint_operator(plant, ang)
     T = c.operation.period
     native = {}
-    for name, p in (("controlled", prop), ("uncontrolled", None)):
-        r = march(prop if p is not None else without_control(prop), n, lim if p is not None else None)
+    for name, pr, limit in (("controlled", prop, lim), ("uncontrolled", without_control(prop), None)):
+        r = march(pr, n, limit)
         k = np.arange(r.q.shape[0]) % Sp
         native[name] = {"time": r.time, "coupler_mid": np.einsum("nij,nj->ni", Cmid[k], r.q),
                         "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
