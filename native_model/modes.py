@@ -115,6 +115,25 @@ def _normalise_columns(V: np.ndarray, N: int) -> np.ndarray:
     return V / (ph / np.abs(ph)) / np.linalg.norm(disp, axis=0)
 
 
+def state_space(sys_: System):
+    """``x' = S x + f + G v_a`` of eq. (20) solved for ``x'``: ``(S, f, G)``, batched.
+
+    With ``A = [[0, M], [M, C]]`` the inverse is ``[[-M^-1 C M^-1, M^-1], [M^-1, 0]]``, so
+    ``S = -A^-1 B = [[-M^-1 C, -M^-1 K], [I, 0]]``, ``f = A^-1 Q = {M^-1 P, 0}`` and
+    ``G = A^-1 D = {-M^-1 D_a, 0}``: one solve with M instead of three with A.
+    """
+    n, N = sys_.M.shape[:2]
+    na = sys_.D_a.shape[2]
+    rhs = np.concatenate([sys_.C, sys_.K, sys_.P[:, :, None], sys_.D_a], axis=2)
+    X = np.linalg.solve(sys_.M, rhs)
+    S = np.zeros((n, 2 * N, 2 * N))
+    S[:, :N, :N], S[:, :N, N:] = -X[:, :, :N], -X[:, :, N:2 * N]
+    S[:, N:, :N] = np.eye(N)
+    f = np.concatenate([X[:, :, 2 * N], np.zeros((n, N))], axis=1)
+    G = np.concatenate([-X[:, :, 2 * N + 1: 2 * N + 1 + na], np.zeros((n, N, na))], axis=1)
+    return S, f, G
+
+
 def _sort_and_normalise(lam: np.ndarray, X: np.ndarray, N: int):
     """Underdamped pairs by |lambda| (positive imaginary first), then real (overdamped)
     eigenvalues by |lambda|; vectors normalised as the module says. Returns
@@ -157,7 +176,7 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
     A, B, Q, D, S = first_order(sys_)
     n, N2 = A.shape[:2]
     N = N2 // 2
-    Ssys = -np.linalg.solve(A, B)
+    Ssys = state_space(sys_)[0]
     # the right and the left problem are independent: one thread each (LAPACK releases the
     # GIL; with single-threaded BLAS this uses both cores, measured 1.9x on the eig step)
     with ThreadPoolExecutor(max_workers=2) as pool:

@@ -35,7 +35,7 @@ from scipy.optimize import linear_sum_assignment
 from native_model.assembly import LinkageModel, assemble, point_displacement
 from native_model.control import ModalController, design
 from native_model.errors import InputError, NumericalError
-from native_model.modes import ComplexModes, complex_modes, first_order
+from native_model.modes import ComplexModes, complex_modes, state_space
 
 
 @dataclass(frozen=True)
@@ -109,10 +109,8 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
     cm = complex_modes(sys_mid) if ((control and gains is None) or path == "modal") else None
-    A1, B1, Q1, D, _ = first_order(sys_mid)
-    Ainv_Q = np.linalg.solve(A1, Q1[..., None])
-    Ainv_D = np.linalg.solve(A1, D)
-    Ssys = -np.linalg.solve(A1, B1)
+    Ssys, f, Ainv_D = state_space(sys_mid)
+    Ainv_Q = f[..., None]
     if gains is not None and (path != "full" or not control):
         raise InputError("gains need control=True and the full path")
     ctrl = None
