@@ -8,8 +8,8 @@ fraction of subintervals spent saturated, the damping ratios the controller reac
 damping of the residual modes under control (spillover), the largest Floquet multiplier.
 
 When the unsaturated periodic closed loop needs more than the actuator limit, it is not
-reachable: the controlled steady cycle is then the last marched (saturating) cycle, and
-``steady_source`` says so.
+reachable: the saturating loop is then marched on until one cycle repeats the previous one
+(:func:`saturated_steady_cycle`), and ``steady_source`` says so.
 """
 
 from __future__ import annotations
