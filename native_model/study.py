@@ -32,16 +32,15 @@ class CaseResult:
     """One case: time series at subinterval boundaries and over the steady cycle, metrics.
 
     ``coupler_mid`` (n, 2) elastic X, Y of the coupler midpoint (m); ``sensor_voltages``
-    (n, n_s) (V); the ``steady_*`` arrays cover one steady cycle (S + 1 boundaries).
+    (n, n_s) (V); ``steady_coupler_mid`` (S + 1, 2) is the steady cycle the metrics are
+    taken from (see ``metrics["steady_source"]``).
     """
 
     name: str
     response: Response
-    steady: Response
     coupler_mid: np.ndarray
     sensor_voltages: np.ndarray
     steady_coupler_mid: np.ndarray
-    steady_sensor_voltages: np.ndarray
     metrics: dict = field(default_factory=dict)
 
 
@@ -162,7 +161,6 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
         vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
         smid = np.einsum("nij,nj->ni", Cmid[ks], ss.response.q)
-        svs = np.einsum("nij,nj->ni", Ds[ks], ss.response.q)
         last = slice(resp.q.shape[0] - S - 1, resp.q.shape[0])
         m = {"floquet_max_abs": ss.floquet_max_abs,
              "last_cycle": peak_rms(mid[last]),
@@ -174,15 +172,14 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
                 m["steady_source"] = (f"marched to a periodic cycle ({cycles + n_more} cycles in all): the "
                                       "unsaturated periodic loop exceeds the actuator limit")
                 m["steady_cycles_needed"] = cycles + n_more
-                m.update(peak_rms(scyc))
+                smid = scyc
             else:
                 m["steady_source"] = "monodromy (unsaturated closed loop)"
-                m.update(peak_rms(smid))
         else:
             m.update({"steady_source": "monodromy", "max_abs_voltage_V": _per_actuator(cfg, resp.voltages),
                       "saturated_fraction": 0.0})
-            m.update(peak_rms(smid))
-        cases[name] = CaseResult(name, resp, ss.response, mid, vs, smid, svs, m)
+        m.update(peak_rms(smid))
+        cases[name] = CaseResult(name, resp, mid, vs, smid, m)
     if bar is not None:
         bar.close()
     settings = {"cycles": cycles, "subintervals": S, "path": path, "mesh": str(mesh), "dof": model.n_dof,
