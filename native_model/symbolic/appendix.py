@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from native_model.element import Segment
 from native_model.symbolic.basis import integrate, shape_derivatives
 
 AXIAL = (0, 3)
@@ -270,16 +271,8 @@ def d_s(poling: str, printed: bool = False) -> ca.Function:
 
 
 # --- composition of eq. (13) ---------------------------------------------------------------
-@dataclass(frozen=True)
-class Layer:
-    """A uniform part ``[x1, x2]`` of the element (beam or a layer pair) in Appendix A terms."""
-
-    x1: float
-    x2: float
-    rhoA: float
-    rhoI: float
-    EA: float
-    EI: float
+#: A uniform part ``[x1, x2]`` of the element (beam or a layer pair): the runtime's segment.
+Layer = Segment
 
 
 @dataclass(frozen=True)

@@ -63,12 +63,12 @@ class SampleElement:
         """The same element for :func:`native_model.symbolic.appendix.compose`."""
         b, al, sl, a, s, m = self.beam, self.act_layer, self.sen_layer, self.act, self.sen, self.masses
         E_eff = sl.EA / s.area
-        actuator = ap.Actuator(ap.Layer(al.x1, al.x2, al.rhoA, al.rhoI, al.EA, al.EI), a.e31, a.area,
+        actuator = ap.Actuator(al, a.e31, a.area,
                                a.thickness, a.y_inner, a.y_outer, a.permittivity, a.poling)
         sensor = ap.Sensor(sl.x1, sl.x2, sl.rhoA, sl.rhoI, E_eff, s.patch_length, s.e31, s.area,
                            s.thickness, s.y_inner, s.y_outer, self.sen_xi33T, self.sen_d31,
                            self.sen_E, s.poling)
-        return ap.AppendixElement(self.L, ap.Layer(b.x1, b.x2, b.rhoA, b.rhoI, b.EA, b.EI),
+        return ap.AppendixElement(self.L, b,
                                   (actuator,), (sensor,),
                                   (m.m_left, m.m_right, m.I_left, m.I_right), frozenset(printed))
 
