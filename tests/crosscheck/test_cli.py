@@ -36,7 +36,9 @@ def test_modes_frozen_json_paper_mesh():
 
 def test_modes_running_has_damping():
     d = jrun("modes", "--angles", "0", "--count", "3", "--json")
-    assert np.allclose(d["damping_ratios"], 0.01, rtol=0.05)  # modal damping 0.01 (config)
+    # modal damping 0.01 on the frozen modes; the rotating-frame terms at 398 rpm shift it by
+    # up to 0.63 % (measured), so 1 %
+    assert np.allclose(d["damping_ratios"], 0.01, rtol=0.01)
 
 
 def test_static_is_linear_in_the_voltage():
