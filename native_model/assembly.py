@@ -12,7 +12,10 @@ frame before transforming, so it transforms like ``Cbar``. The ``modal`` model a
 ``M Phi diag(2 zeta omega) Phi^T M`` from the frozen modes at the same crank angle.
 
 Everything but the rigid-motion factors is constant per element: the element constants
-are evaluated once per model (:func:`build_model`), the scatter operator once per mesh.
+are evaluated once per model (:func:`build_model`), and so is the :class:`Structure`: the
+global matrices as linear combinations of constant sparse arrays with coefficients that are
+functions of the crank angle through each link's angle, rate and acceleration
+(:mod:`native_model.lincomb`).
 """
 
 from __future__ import annotations
@@ -21,13 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse
 
-from native_model.element import (
-    EndMasses, PiezoCoupling, Segment, element_constants_many, local_matrices,
-)
+from native_model.element import EndMasses, PiezoCoupling, Segment, element_constants_many
 from native_model.errors import InputError, NumericalError
 from native_model.kinematics import FourBar
+from native_model.lincomb import (
+    ROTATION_PARTS, Lincomb, Pattern, RotatedBlock, RotatedSide, dense_lincomb,
+    matrix_block_columns, matrix_lincomb, rotation_factors, side_block_columns,
+)
 from native_model.mesh import Mesh, build_mesh
 from native_model.parameters import Config, beam_section, layer_faces, patch_section
 
@@ -47,8 +51,8 @@ class LinkageModel:
         Per element, the global actuator index of each row of its ``d_a``.
     sensor_of : tuple of ndarray
         Per element, the global sensor index of each row of its ``d_s``.
-    scatter : Scatter
-        The scatter of element blocks into global arrays.
+    structure : Structure
+        The system matrices as linear combinations of constant sparse matrices.
     """
 
     cfg: Config
@@ -57,7 +61,7 @@ class LinkageModel:
     constants: tuple
     actuator_of: tuple
     sensor_of: tuple
-    scatter: "Scatter"
+    structure: "Structure"
 
     @property
     def n_dof(self) -> int:
@@ -129,42 +133,6 @@ def _sec(s):
     return (s.rhoA, s.rhoI, s.EA, s.EI)
 
 
-@dataclass(frozen=True)
-class Scatter:
-    """The one scatter of element blocks into global arrays, built once per mesh.
-
-    ``element_dofs`` (n_e, 6) holds global DOF indices; index ``n_dof`` is the ground slot
-    of constrained DOF, dropped from the result.
-    """
-
-    n_dof: int
-    matrix_op: scipy.sparse.csr_matrix
-    vector_op: scipy.sparse.csr_matrix
-
-    @classmethod
-    def from_dofs(cls, element_dofs: np.ndarray, n_dof: int) -> Scatter:
-        n1 = n_dof + 1
-        ed = np.asarray(element_dofs)
-        ne = ed.shape[0]
-        rows = (ed[:, :, None] * n1 + ed[:, None, :]).ravel()
-        S = scipy.sparse.csr_matrix((np.ones(ne * 36), (rows, np.arange(ne * 36))),
-                                    shape=(n1 * n1, ne * 36))
-        Sv = scipy.sparse.csr_matrix((np.ones(ne * 6), (ed.ravel(), np.arange(ne * 6))),
-                                     shape=(n1, ne * 6))
-        return cls(n_dof, S, Sv)
-
-    def matrix(self, blocks: np.ndarray) -> np.ndarray:
-        """Sum element blocks (n, n_e, 6, 6) into global matrices (n, N, N)."""
-        n, n1 = blocks.shape[0], self.n_dof + 1
-        flat = np.asarray(self.matrix_op @ blocks.reshape(n, -1).T).T
-        return flat.reshape(n, n1, n1)[:, :-1, :-1]
-
-    def vector(self, vecs: np.ndarray) -> np.ndarray:
-        """Sum element vectors (n, n_e, 6) into global vectors (n, N)."""
-        n = vecs.shape[0]
-        return np.asarray(self.vector_op @ vecs.reshape(n, -1).T).T[:, :-1]
-
-
 def element_inputs(cfg: Config, mesh: Mesh):
     """Per element the arguments of :func:`element_constants_many` and the global indices
     of its actuator and sensor rows: ``(inputs, actuator_of, sensor_of)``."""
@@ -183,22 +151,14 @@ def build_model(cfg: Config, mesh="paper") -> LinkageModel:
     m = mesh if isinstance(mesh, Mesh) else build_mesh(cfg, mesh)
     inputs, a_of, s_of = element_inputs(cfg, m)
     consts = element_constants_many(inputs)
+    structure = build_structure(m, consts, a_of, s_of, len(cfg.actuators), len(cfg.sensors))
     return LinkageModel(cfg, m, FourBar.from_config(cfg), tuple(consts), tuple(a_of),
-                        tuple(s_of), Scatter.from_dofs(m.element_dofs, m.n_dof))
+                        tuple(s_of), structure)
 
 
 def rotation(theta: np.ndarray, order: int = 0) -> np.ndarray:
-    """R of eq. (16) (order 0) or its first/second derivative with respect to theta."""
-    c, s = np.cos(theta), np.sin(theta)
-    n = theta.shape[0]
-    R = np.zeros((n, 6, 6))
-    blk = {0: ((c, s), (-s, c)), 1: ((-s, c), (-c, -s)), 2: ((-c, -s), (s, -c))}[order]
-    for o in (0, 3):
-        R[:, o, o], R[:, o, o + 1] = blk[0]
-        R[:, o + 1, o], R[:, o + 1, o + 1] = blk[1]
-        if order == 0:
-            R[:, o + 2, o + 2] = 1.0
-    return R
+    """R of eq. (16) (order 0) or its first/second derivative with respect to theta, (n, 6, 6)."""
+    return np.einsum("ni,ijk->njk", rotation_factors(np.asarray(theta, float), order), ROTATION_PARTS)
 
 
 def stiffness_damping_coefficient(model: LinkageModel, ratio: float) -> float:
@@ -208,58 +168,178 @@ def stiffness_damping_coefficient(model: LinkageModel, ratio: float) -> float:
     return 2.0 * ratio / w1
 
 
+#: Element-frame constants that rotate as matrices, one :class:`RotatedBlock` per link each.
+MATRIX_BLOCKS = ("M", "M_spin", "G", "K")
+#: Element-frame load vectors, one :class:`RotatedSide` per link each: ``P_x``, ``P_y``, and the
+#: loads per unit ``dtheta^2`` and per unit ``-ddtheta`` with the frame-origin acceleration
+#: of each element's first node (station ``s0``) folded in (``s0 P_x + P_cf``, ``s0 P_y + P_tan``).
+LOAD_BLOCKS = ("P_x", "P_y", "P_cf", "P_tan")
+
+
 @dataclass(frozen=True)
-class ElementBlocks:
-    """Element matrices in the fixed frame (eq. 17-18), (n, n_e, 6, 6) and (n, n_e, 6);
-    ``d_a``/``d_s`` per element, lists of (n, 6, n_a_local) / (n, n_s_local, 6)."""
+class StiffnessTerm:
+    """An extra stiffness ``sum_e N_e(t) R^T KG_e R`` (per-element coefficient).
 
-    M: np.ndarray
-    C: np.ndarray
-    K: np.ndarray
-    K_structural: np.ndarray
-    P: np.ndarray
-    d_a: list
-    d_s: list
-
-
-def element_blocks(model: LinkageModel, crank_angle: np.ndarray, omega: float,
-                   beta: float = 0.0) -> ElementBlocks:
-    """The one element loop: local matrices at the rigid motion, transformed by eq. (17)-(18).
-
-    ``beta`` adds stiffness-proportional damping ``beta * K`` to ``Cbar`` in the element
-    frame (so it transforms like ``Cbar``).
+    Attributes
+    ----------
+    matrices : ndarray, shape (n_e, 6, 6)
+        Constant element-frame matrices ``KG_e``, one per mesh element.
+    coefficient : callable
+        ``coefficient(motion) -> (n, n_e)``: each element's scalar at the angles of a
+        :class:`RigidMotion`.
     """
-    th1 = crank_angle
-    n, ne = th1.shape[0], len(model.mesh.elements)
-    Me, Ce, Ke, Ks = (np.empty((n, ne, 6, 6)) for _ in range(4))
-    Pe = np.empty((n, ne, 6))
-    da, ds = [], []
-    rot = {}
-    for e, (el, const) in enumerate(zip(model.mesh.elements, model.constants)):
-        fr = model.fourbar.frame(el.link, el.s0, th1, omega)
-        Mb, Cb, Kb, Pb = local_matrices(const, fr.theta, fr.dtheta, fr.ddtheta, fr.ddX0, fr.ddY0)
-        if beta:
-            Cb = Cb + beta * const.K
-        if el.link not in rot:  # R depends only on the link angle: once per link
-            d1 = rotation(fr.theta, 1)
-            rot[el.link] = (rotation(fr.theta), d1 * fr.dtheta[:, None, None],
-                            d1 * fr.ddtheta[:, None, None]
-                            + rotation(fr.theta, 2) * (fr.dtheta**2)[:, None, None])
-        R, dR, ddR = rot[el.link]
-        Rt = np.swapaxes(R, 1, 2)
-        Me[:, e] = Rt @ Mb @ R
-        Ce[:, e] = Rt @ Cb @ R + 2.0 * Rt @ Mb @ dR
-        Ke[:, e] = Rt @ Kb @ R + Rt @ Mb @ ddR + Rt @ Cb @ dR
-        Ks[:, e] = Rt @ const.K @ R
-        Pe[:, e] = np.einsum("nji,nj->ni", R, Pb)
-        da.append(Rt @ const.d_a.T)
-        ds.append(const.d_s @ R)
-    return ElementBlocks(Me, Ce, Ke, Ks, Pe, da, ds)
+
+    matrices: np.ndarray
+    coefficient: object
+
+
+@dataclass(frozen=True)
+class RigidMotion:
+    """The rigid motion at n crank angles that the coefficients depend on.
+
+    ``crank_angle`` (n,), ``omega`` the crank speed (rad/s), ``links`` name -> LinkMotion,
+    ``origin_acceleration`` name -> (n, 2) fixed-frame acceleration of the link's first node.
+    """
+
+    crank_angle: np.ndarray
+    omega: float
+    links: dict
+    origin_acceleration: dict
+
+
+@dataclass(frozen=True)
+class Structure:
+    """The system matrices of eq. (19) as linear combinations of constant sparse arrays.
+
+    ``matrix`` holds the columns of every square term (blocks :data:`MATRIX_BLOCKS` per link,
+    then the extra stiffness terms per element); ``load``, ``actuator`` and ``sensor_t``
+    (``D_s^T``) the one-sided terms. Built once per mesh (:func:`build_structure`); the
+    coefficients at any angles come from :meth:`coefficients`.
+    """
+
+    links: tuple
+    matrix: Lincomb
+    blocks: dict
+    extra: tuple
+    load: Lincomb
+    load_blocks: dict
+    actuator: Lincomb
+    actuator_block: RotatedSide
+    sensor_t: Lincomb
+    sensor_block: RotatedSide
+    element_links: tuple
+    extra_terms: tuple
+
+    def motion(self, fourbar: FourBar, crank_angle: np.ndarray, omega: float) -> RigidMotion:
+        """The rigid motion of every link at `crank_angle` (rad) for crank speed `omega`."""
+        th1 = np.atleast_1d(np.asarray(crank_angle, dtype=float))
+        links = fourbar.links(th1, omega)
+        acc = {ln: fourbar.origin(ln, th1, omega).acceleration for ln in self.links}
+        return RigidMotion(th1, float(omega), links, acc)
+
+    def coefficients(self, mo: RigidMotion, beta: float = 0.0) -> dict:
+        """Coefficients of ``M, C, K, K_structural`` (on :attr:`matrix`), ``P``, ``D_a``, ``D_s``.
+
+        Per link (eq. 17, with ``R' = dtheta R_theta``, ``R'' = ddtheta R_theta +
+        dtheta^2 R_theta_theta``): ``M = R^T M R``; ``C = R^T (2 dtheta G + beta K) R +
+        2 R^T M R'``; ``K = R^T (K - dtheta^2 M_spin + ddtheta G) R + R^T M R'' +
+        R^T (2 dtheta G + beta K) R'``; ``P = R^T Pbar`` with ``Pbar`` of
+        :func:`native_model.element.local_matrices` (``a_x = a_x,o - s0 dtheta^2``,
+        ``a_y = a_y,o + s0 ddtheta``: the frame origin of an element at station ``s0``).
+        """
+        n = mo.crank_angle.shape[0]
+        th = np.stack([mo.links[ln].angle for ln in self.links], axis=1)
+        w = np.stack([mo.links[ln].omega for ln in self.links], axis=1)
+        al = np.stack([mo.links[ln].alpha for ln in self.links], axis=1)
+        one = np.ones_like(th)
+        b = self.blocks
+        out = {k: np.zeros((n, self.matrix.n_terms)) for k in ("M", "C", "K", "K_structural")}
+        b["M"].coefficients(out["M"], one, th)
+        b["G"].coefficients(out["C"], 2.0 * w, th)
+        b["K"].coefficients(out["C"], beta * one, th)
+        b["M"].coefficients(out["C"], 2.0 * w, th, 0, 1)
+        b["K"].coefficients(out["K"], one, th)
+        b["M_spin"].coefficients(out["K"], -w * w, th)
+        b["G"].coefficients(out["K"], al, th)
+        b["M"].coefficients(out["K"], al, th, 0, 1)
+        b["M"].coefficients(out["K"], w * w, th, 0, 2)
+        b["G"].coefficients(out["K"], 2.0 * w * w, th, 0, 1)
+        b["K"].coefficients(out["K"], beta * w, th, 0, 1)
+        b["K"].coefficients(out["K_structural"], one, th)
+        th_e = th[:, [self.links.index(ln) for ln in self.element_links]]
+        for blk, term in zip(self.extra, self.extra_terms):
+            blk.coefficients(out["K"], np.asarray(term.coefficient(mo), float), th_e)
+        ao = np.stack([mo.origin_acceleration[ln] for ln in self.links], axis=1)   # (n, 3, 2)
+        c, s = np.cos(th), np.sin(th)
+        ax_o = ao[..., 0] * c + ao[..., 1] * s
+        ay_o = -ao[..., 0] * s + ao[..., 1] * c
+        out["P"] = np.zeros((n, self.load.n_terms))
+        lb = self.load_blocks
+        lb["P_x"].coefficients(out["P"], -ax_o, th)
+        lb["P_y"].coefficients(out["P"], -ay_o, th)
+        lb["P_cf"].coefficients(out["P"], w * w, th)
+        lb["P_tan"].coefficients(out["P"], -al, th)
+        out["D_a"] = np.zeros((n, self.actuator.n_terms))
+        self.actuator_block.coefficients(out["D_a"], one, th)
+        out["D_s"] = np.zeros((n, self.sensor_t.n_terms))
+        self.sensor_block.coefficients(out["D_s"], one, th)
+        return out
+
+
+def build_structure(mesh: Mesh, constants, actuator_of, sensor_of, n_actuators: int,
+                    n_sensors: int, stiffness_terms: tuple = ()) -> Structure:
+    """The constant arrays of every term of eq. (19) on `mesh` (see :class:`Structure`).
+
+    Parameters
+    ----------
+    stiffness_terms : tuple of StiffnessTerm
+        Extra stiffness terms ``sum_e N_e R^T KG_e R`` (e.g. geometric stiffness), added to
+        ``K`` with one coefficient per element.
+    """
+    links = tuple(dict.fromkeys(el.link for el in mesh.elements))
+    group = np.array([links.index(el.link) for el in mesh.elements])
+    ed = mesh.element_dofs
+    N, ne = mesh.n_dof, len(mesh.elements)
+    pattern = Pattern.of_mesh(ed, N)
+    trip, blocks, off = [], {}, 0
+    for name in MATRIX_BLOCKS:
+        mats = np.stack([getattr(c, name) for c in constants])
+        blocks[name] = RotatedBlock(off, links)
+        trip.append(matrix_block_columns(pattern, ed, mats, group, len(links), off))
+        off += blocks[name].width
+    extra = []
+    for term in stiffness_terms:
+        blk = RotatedBlock(off, tuple(el.link for el in mesh.elements))
+        trip.append(matrix_block_columns(pattern, ed, np.asarray(term.matrices, float),
+                                         np.arange(ne), ne, off))
+        extra.append(blk)
+        off += blk.width
+    matrix = matrix_lincomb(pattern, trip, off)
+    s0 = np.array([el.s0 for el in mesh.elements])
+    vecs = {"P_x": [c.P_x for c in constants], "P_y": [c.P_y for c in constants],
+            "P_cf": [s * c.P_x + c.P_cf for s, c in zip(s0, constants)],
+            "P_tan": [s * c.P_y + c.P_tan for s, c in zip(s0, constants)]}
+    trip, load_blocks, off = [], {}, 0
+    zero = [np.zeros(1, int)] * ne
+    for name in LOAD_BLOCKS:
+        load_blocks[name] = RotatedSide(off, links)
+        trip.append(side_block_columns(ed, vecs[name], zero, N, 1, group, off))
+        off += load_blocks[name].width
+    load = dense_lincomb((N, 1), trip, off)
+    side = RotatedSide(0, links)
+    act = dense_lincomb((N, n_actuators), [side_block_columns(
+        ed, [c.d_a.T for c in constants], actuator_of, N, n_actuators, group, 0)], side.width)
+    sens = dense_lincomb((N, n_sensors), [side_block_columns(
+        ed, [c.d_s.T for c in constants], sensor_of, N, n_sensors, group, 0)], side.width)
+    return Structure(links, matrix, blocks, tuple(extra), load, load_blocks, act, side, sens, side,
+                     tuple(el.link for el in mesh.elements), tuple(stiffness_terms))
 
 
 def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None = None,
              ratio: float | None = None) -> System:
     """Assemble eq. (19) at crank angles (rad) for constant crank speed `omega` (rad/s).
+
+    Evaluates the model's :class:`Structure` (a few sparse multiply-adds per angle).
 
     Parameters
     ----------
@@ -273,23 +353,16 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
     ratio = cfg.model.damping_ratio if ratio is None else ratio
     if damping not in ("none", "modal", "stiffness"):
         raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
-    th1 = np.atleast_1d(np.asarray(crank_angle, dtype=float))
-    n, N = th1.shape[0], model.n_dof
+    st = model.structure
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
-    eb = element_blocks(model, th1, omega, beta)
-    Da = np.zeros((n, N + 1, len(cfg.actuators)))
-    Ds = np.zeros((n, len(cfg.sensors), N + 1))
-    for e, dofs in enumerate(model.mesh.element_dofs):
-        if eb.d_a[e].shape[2]:
-            Da[:, dofs[:, None], model.actuator_of[e][None, :]] += eb.d_a[e]
-        if eb.d_s[e].shape[1]:
-            Ds[:, model.sensor_of[e][:, None], dofs[None, :]] += eb.d_s[e]
-    M, Kst = model.scatter.matrix(eb.M), model.scatter.matrix(eb.K_structural)
-    C, K = model.scatter.matrix(eb.C), model.scatter.matrix(eb.K)
+    mo = st.motion(model.fourbar, crank_angle, omega)
+    co = st.coefficients(mo, beta)
+    M, C, K, Kst = (st.matrix.dense(co[k]) for k in ("M", "C", "K", "K_structural"))
     if damping == "modal":
         C = C + modal_damping_matrix(M, Kst, ratio)
-    sys_ = System(th1, float(omega), M, C, K, model.scatter.vector(eb.P), Da[:, :-1, :],
-                  Ds[:, :, :-1], Kst, damping, model.dof_names)
+    sys_ = System(mo.crank_angle, float(omega), M, C, K, st.load.dense(co["P"])[..., 0],
+                  st.actuator.dense(co["D_a"]), np.swapaxes(st.sensor_t.dense(co["D_s"]), 1, 2),
+                  Kst, damping, model.dof_names)
     for name in ("M", "C", "K", "P"):
         if not np.all(np.isfinite(getattr(sys_, name))):
             raise NumericalError(f"assembled {name} has non-finite entries")

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from native_model.assembly import Scatter, assemble, build_model, point_displacement, rotation
+from native_model.assembly import assemble, build_model, point_displacement, rotation
+from native_model.lincomb import Pattern, RotatedBlock, matrix_block_columns, matrix_lincomb
 from native_model.element import Segment, element_constants, local_matrices
 from native_model.mesh import build_mesh
 from native_model.parameters import beam_section, patch_section
@@ -28,9 +29,17 @@ def _beam(n_el, bc):
     num = {d: i for i, d in enumerate(free)}
     ground = len(free)
     edofs = np.array([[num.get(3 * e + k, ground) for k in range(6)] for e in range(n_el)])
-    sc = Scatter.from_dofs(edofs, len(free))
-    blocks = lambda X: np.broadcast_to(X[0], (1, n_el, 6, 6))
-    return sc.matrix(blocks(Kb))[0], sc.matrix(blocks(Mb))[0]
+    pattern = Pattern.of_mesh(edofs, len(free))
+    group = np.zeros(n_el, int)
+
+    def glob(X):  # one group, the beam along +X (theta = 0)
+        op = matrix_lincomb(pattern, [matrix_block_columns(pattern, edofs, np.broadcast_to(X[0], (n_el, 6, 6)),
+                                                           group, 1, 0)], 9)
+        co = np.zeros((1, 9))
+        RotatedBlock(0, ("beam",)).coefficients(co, np.ones((1, 1)), np.zeros((1, 1)))
+        return op.dense(co)[0]
+
+    return glob(Kb), glob(Mb)
 
 
 def _bending_freqs(n_el, bc, count):
