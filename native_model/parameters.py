@@ -1,8 +1,8 @@
 """The linkage, its materials, patches and model switches as immutable, validated objects.
 
-The parameter file is TOML (``data/paper_fourbar.toml`` is the paper's example and the
-embedded default). Lengths in the file are in millimetres and say so in the key name;
-every object here exposes SI values (metres) through properties.
+The parameter file is TOML (``native_model/data/paper_fourbar.toml``, package data, is the
+paper's example and the embedded default). Lengths in the file are in millimetres and say so
+in the key name; every object here exposes SI values (metres) through properties.
 
 Validation uses pydantic (frozen models, unknown keys forbidden). Every violation is
 raised as :class:`native_model.errors.InputError` with a one-line message naming the key

@@ -13,5 +13,5 @@ from native_model.parameters import load_config
 
 @pytest.fixture(scope="session")
 def paper_cfg():
-    """The paper's four-bar (data/paper_fourbar.toml)."""
+    """The paper's four-bar (native_model/data/paper_fourbar.toml)."""
     return load_config()

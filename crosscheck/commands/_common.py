@@ -18,7 +18,7 @@ def add_config_option(parser) -> None:
     """``--config FILE`` (default: the embedded paper example)."""
     parser.add_argument(
         "--config", metavar="FILE", default=None,
-        help="parameter file (TOML); default: the paper's four-bar (data/paper_fourbar.toml)",
+        help="parameter file (TOML); default: the paper's four-bar (native_model/data/paper_fourbar.toml)",
     )
 
 

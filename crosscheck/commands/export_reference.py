@@ -7,7 +7,8 @@ import time
 from pathlib import Path
 
 from native_model.errors import InputError
-from native_model.reference import bundle_files, compute_bundle, validate_schema
+from native_model.reference_export import compute_bundle
+from reference_bundle.files import bundle_files, validate_schema
 
 from crosscheck.commands._common import add_config_option, config_of, write_atomic
 

@@ -7,9 +7,8 @@ field and what is wrong, printed by the CLI from the :class:`~native_model.error
 
 from __future__ import annotations
 
-from native_model.reference import (
-    DEFAULT_REFERENCE, compare, conditioning_note, first_failing_stage, load_bundle,
-)
+from reference_bundle.compare import compare, conditioning_note, first_failing_stage
+from reference_bundle.files import DEFAULT_REFERENCE, load_bundle
 
 from crosscheck.commands._common import print_json
 
@@ -19,7 +18,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("verify", help="compare a candidate reference bundle with the reference")
     p.add_argument("candidate", metavar="CANDIDATE", help="the candidate bundle's JSON file")
     p.add_argument("--reference", metavar="FILE", default=str(DEFAULT_REFERENCE),
-                   help="reference bundle (default: the committed data/reference/paper_fourbar.json)")
+                   help="reference bundle (default: the reviewed paper example shipped with flexlink)")
     p.add_argument("--json", action="store_true", help="print the checks as JSON")
     p.set_defaults(func=run)
 

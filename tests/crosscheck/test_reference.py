@@ -14,7 +14,8 @@ import pytest
 from crosscheck.cli import main
 from crosscheck.commands._common import write_atomic
 from crosscheck.commands.export_reference import export_reference
-from native_model.reference import DEFAULT_REFERENCE, SPECS, bundle_files
+from reference_bundle.files import DEFAULT_REFERENCE, bundle_files
+from reference_bundle.spec import SPECS
 
 #: Relative size of the perturbation that must be caught: far above the assembly tolerance
 #: (1e-9) and far below anything a reviewer would notice in a printed matrix.

@@ -1,0 +1,214 @@
+"""The paper example's reference bundle, computed by this model (``flexlink export-reference``).
+
+Every stage of the model at stated states (:data:`reference_bundle.spec.STAGES`):
+:func:`compute_bundle` returns the bundle's JSON document and its arrays, and
+:func:`reference_bundle.files.bundle_files` turns them into the two files. The format and
+its tolerances are :mod:`reference_bundle.spec`; the layout for implementers is
+``docs/reference_bundle.md``.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+
+import numpy as np
+
+from native_model import assembly as _assembly
+from native_model import control as _control
+from native_model import element as _element
+from native_model import kinematics as _kinematics
+from native_model import mesh as _mesh
+from native_model import modes as _modes
+from native_model import simulation as _simulation
+from native_model.assembly import LinkageModel, assemble, build_model
+from native_model.control import design
+from native_model.element import PiezoCoupling, local_matrices
+from native_model.modes import complex_modes, frozen_modes
+from native_model.parameters import Config
+from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
+from reference_bundle.files import quantity_entry
+from reference_bundle.spec import FORMAT_NAME, FORMAT_VERSION, QUANTITIES
+
+#: Crank angles of the assembly, mode and controller stages: every 30 deg samples the
+#: whole cycle (the first mode moves by ~25% over it) while keeping the bundle small.
+REFERENCE_ANGLES_DEG = tuple(float(a) for a in range(0, 360, 30))
+#: Crank angle of the element stage's motion state: away from 0 so that every rigid-motion
+#: term (link angles, speeds, accelerations) is non-zero and of generic sign.
+ELEMENT_STATE_ANGLE_DEG = 30.0
+#: Frozen natural frequencies per angle: the first 10 reach beyond the retained modes.
+FROZEN_COUNT = 10
+#: Subintervals per cycle of the response stage (the paper's and the parameter file's).
+RESPONSE_SUBINTERVALS = 360
+
+#: Response conventions (no module docstring says them all in one place).
+RESPONSE_CONVENTION = (
+    "The cycle T = 2 pi / omega is cut into S subintervals; subinterval k spans boundaries k..k+1 "
+    "(crank angles k 2 pi / S) and has constant matrices evaluated at its mid-angle "
+    "(k + 1/2) 2 pi / S. The piecewise-constant system A x' + B x = Q + D v_a is propagated "
+    "exactly (matrix exponential), full physical state x = {q', q}, no modal truncation. "
+    "Steady state: x0 = (I - Phi)^-1 x_p from the one-cycle monodromy Phi. Controlled: "
+    "v_a = Fx_k x + v2_k applied continuously on subinterval k (gains designed at the "
+    "mid-angles, modes tracked by MAC from the first subinterval), unsaturated (the "
+    "actuator limit is not applied). Outputs at the S+1 boundaries (last = first): coupler "
+    "midpoint by the element's Hermite interpolation rotated by the rigid coupler angle at "
+    "the boundary; sensor voltages D_s(boundary angle) q; actuator voltages Fx_k x_k + v2_k "
+    "(boundary S uses subinterval 0's gains).")
+
+CONTROLLER_CONVENTION = (
+    "At each reference angle: complex modes ordered by |lambda| (positive-imaginary member "
+    "of each pair first), the first n_c pairs controlled. Eigenvector normalisation: each "
+    "right eigenvector's displacement part (the last N entries of chi) has unit Euclidean "
+    "norm and its largest-modulus displacement entry is real positive; left eigenvectors "
+    "scaled so a_r = chi'_r^T A chi_r = 1. F (modal, complex) depends on this normalisation "
+    "(verify compares it per column up to one complex factor); Fx = F W_c with W_c rows "
+    "chi'_r^T A / a_r is real and independent of it, as are v2 and the achieved damping.")
+
+UNITS_CONVENTION = (
+    "SI throughout: m, rad, s, kg, N, V, Hz for frozen frequencies, rad/s for eigenvalues. "
+    "Matrix units depend on the DOF kind of row and column (X, Y in m; phi in rad). "
+    "Parameters are the parameter file's values with the unit in the key name (mm = millimetres).")
+
+
+def conventions() -> dict:
+    """Units, directions, DOF order and sign conventions, copied from the module docstrings."""
+    notes = PiezoCoupling.__doc__.split("Notes\n    -----\n", 1)[-1]
+    return {
+        "units": UNITS_CONVENTION,
+        "kinematics": _kinematics.__doc__.strip(),
+        "mesh_and_dof_order": _mesh.__doc__.strip(),
+        "element": _element.__doc__.strip(),
+        "piezo_signs": " ".join(notes.split()),
+        "assembly": _assembly.__doc__.strip(),
+        "modes": _modes.__doc__.strip(),
+        "control": _control.__doc__.strip(),
+        "controller_gains": CONTROLLER_CONVENTION,
+        "simulation": _simulation.__doc__.strip(),
+        "responses": RESPONSE_CONVENTION,
+    }
+
+
+def reference_elements(model: LinkageModel) -> list:
+    """Index of the elements holding each link's actuator and sensor centre (links in order)."""
+    out = []
+    for link in ("crank", "coupler", "follower"):
+        for kind in ("actuator", "sensor"):
+            for p in model.cfg.patches_on(link, kind):
+                el, _ = model.mesh.element_at(link, 0.5 * (p.start + p.end))
+                e = model.mesh.elements.index(el)
+                if e not in out:
+                    out.append(e)
+    return out
+
+
+def element_stage(model: LinkageModel, crank_angle: float, omega: float) -> tuple[list, dict]:
+    """Local matrices of the reference elements at the rigid motion of `crank_angle` (rad)."""
+    n_a, n_s = len(model.cfg.actuators), len(model.cfg.sensors)
+    info, rows = [], {k: [] for k in ("motion_state", "Mbar", "Cbar", "Kbar", "Pbar", "d_a", "d_s")}
+    for e in reference_elements(model):
+        el, const = model.mesh.elements[e], model.constants[e]
+        fr = model.fourbar.frame(el.link, el.s0, np.array([crank_angle]), omega)
+        state = (fr.theta, fr.dtheta, fr.ddtheta, fr.ddX0, fr.ddY0)
+        Mb, Cb, Kb, Pb = local_matrices(const, *state)
+        da, ds = np.zeros((n_a, 6)), np.zeros((n_s, 6))
+        da[model.actuator_of[e]] = const.d_a
+        ds[model.sensor_of[e]] = const.d_s
+        for k, v in zip(rows, (np.concatenate(state), Mb[0], Cb[0], Kb[0], Pb[0], da, ds)):
+            rows[k].append(v)
+        info.append({"link": el.link, "index": el.index, "s0_m": el.s0, "s1_m": el.s1,
+                     "global_index": e})
+    return info, {f"element.{k}": np.array(v) for k, v in rows.items()}
+
+
+def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
+    """Assembly, frozen modes, complex modes and controller at the reference angles."""
+    cfg = model.cfg
+    sys_ = assemble(model, angles, cfg.operation.crank_speed)
+    fm = frozen_modes(model, angles, min(FROZEN_COUNT, model.n_dof))
+    cm = complex_modes(sys_, track=False)
+    ctrl = design(cm, cfg.control.controlled_modes, cfg.control.target_damping_ratio,
+                  cfg.control.reference_fraction)
+    out = {f"assembly.{k}": getattr(sys_, k) for k in ("M", "C", "K", "P", "D_a", "D_s")}
+    out["frozen_modes.frequencies_hz"] = np.array([f.frequencies_hz for f in fm])
+    out["complex_modes.eigenvalues"] = cm.lam[:, 0:2 * cfg.control.retained_modes:2]
+    out["controller.F"] = ctrl.F
+    out["controller.Fx"] = ctrl.Fx
+    out["controller.v2"] = ctrl.v2
+    out["controller.achieved_damping"] = ctrl.achieved_damping
+    return out
+
+
+def response_stage(model: LinkageModel, S: int) -> dict:
+    """Steady uncontrolled and controlled (unsaturated, monodromy) cycles, S+1 boundaries."""
+    prop = precompute(model, S, control=True, path="full")
+    bnd = np.arange(S + 1) * 2 * np.pi / S
+    Cmid = coupler_midpoint_operator(model, bnd)
+    Ds = assemble(model, bnd, model.cfg.operation.crank_speed, damping="none").D_s
+    out = {"responses.time": np.arange(S + 1) * prop.dt}
+    for name, on in (("uncontrolled", False), ("controlled", True)):
+        ss = steady_state(prop, controlled=on)
+        q = ss.response.q
+        out[f"responses.{name}.coupler_mid"] = np.einsum("nij,nj->ni", Cmid, q)
+        out[f"responses.{name}.sensor_voltages"] = np.einsum("nij,nj->ni", Ds, q)
+        out[f"responses.{name}.floquet_max_abs"] = np.array(ss.floquet_max_abs)
+        if on:
+            out[f"responses.{name}.actuator_voltages"] = ss.response.voltages
+    return out
+
+
+def patch_names(cfg: Config, kind: str) -> list:
+    """Names of the actuators or sensors in their global order (``link.kind``)."""
+    patches = cfg.actuators if kind == "actuator" else cfg.sensors
+    return [f"{p.link}.{p.kind}" for p in patches]
+
+
+def compute_bundle(cfg: Config, arrays_file: str) -> tuple[dict, dict]:
+    """The bundle's JSON document and its arrays for configuration `cfg` on the paper mesh.
+
+    Parameters
+    ----------
+    cfg : Config
+    arrays_file : str
+        File name of the npz archive, recorded in the document (beside the JSON file).
+
+    Returns
+    -------
+    meta : dict
+        The JSON document (without ``arrays_sha256``, added by :func:`bundle_files`).
+    arrays : dict
+        Quantity name -> ndarray.
+    """
+    model = build_model(cfg, "paper")
+    omega = cfg.operation.crank_speed
+    angles = np.radians(REFERENCE_ANGLES_DEG)
+    info, arrays = element_stage(model, np.radians(ELEMENT_STATE_ANGLE_DEG), omega)
+    arrays.update(angle_stages(model, angles))
+    arrays.update(response_stage(model, RESPONSE_SUBINTERVALS))
+    meta = {
+        "format": {"name": FORMAT_NAME, "version": FORMAT_VERSION},
+        "flexlink_version": importlib.metadata.version("flexlink"),
+        "parameters": cfg.model_dump(mode="json"),
+        "conventions": conventions(),
+        "mesh": {"spec": "paper", "n_dof": model.n_dof, "dof_names": list(model.dof_names),
+                 "actuator_names": patch_names(cfg, "actuator"),
+                 "sensor_names": patch_names(cfg, "sensor")},
+        "settings": {
+            "crank_angles_deg": list(REFERENCE_ANGLES_DEG),
+            "crank_speed_rad_s": omega,
+            "damping_model": cfg.model.damping,
+            "damping_ratio": cfg.model.damping_ratio,
+            "element_state": {"crank_angle_deg": ELEMENT_STATE_ANGLE_DEG, "crank_speed_rad_s": omega,
+                              "local_dof_order": ["u1", "v1", "phi1", "u2", "v2", "phi2"],
+                              "elements": info},
+            "frozen_count": int(arrays["frozen_modes.frequencies_hz"].shape[1]),
+            "complex_pairs": cfg.control.retained_modes,
+            "controlled_modes": cfg.control.controlled_modes,
+            "target_damping_ratio": cfg.control.target_damping_ratio,
+            "reference_fraction": cfg.control.reference_fraction,
+            "subintervals": RESPONSE_SUBINTERVALS,
+            "period_s": cfg.operation.period,
+        },
+        "arrays_file": arrays_file,
+        "quantities": {q.name: quantity_entry(q, arrays[q.name]) for q in QUANTITIES},
+    }
+    return meta, arrays
+
