@@ -13,15 +13,13 @@ import numpy as np
 
 from crosscheck import figures as figs
 from crosscheck.scenarios import paper_mesh_controller, stiffness_damped
+from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError
 
 
 def _metrics(cfg, r, T, controlled: bool) -> dict:
-    last = r.time >= r.time[-1] - T * (1 - 1e-9)
-    mid = r.coupler_mid[last]
     m = {"steady_source": "last simulated cycle",
-         "steady_peak_m": {"x": float(np.abs(mid[:, 0]).max()), "y": float(np.abs(mid[:, 1]).max())},
-         "steady_rms_m": {"x": float(np.sqrt(np.mean(mid[:, 0] ** 2))), "y": float(np.sqrt(np.mean(mid[:, 1] ** 2)))},
+         **cycle_metrics(r.time, r.coupler_mid, T).as_dict(),
          "max_abs_voltage_V": {p.link: float(np.abs(r.actuator_voltages[:, i]).max()) for i, p in enumerate(cfg.actuators)},
          "floquet_max_abs": None, "wall_time_s": r.wall_time_s}
     lim = cfg.control.actuator_limit_V

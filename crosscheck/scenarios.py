@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from native_model.assembly import assemble, build_model
+from native_model.cycle_metrics import cycle_metrics, last_cycle, peak_rms
 from native_model.errors import InputError, NumericalError
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
@@ -158,7 +159,7 @@ def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, controller=No
     r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, controller=controller)
     wall = time.perf_counter() - t0
     T = cfg.operation.period
-    keep = (r.time >= (cycles - 1) * T - 1e-9 * T) & (r.time < cycles * T - 1e-9 * T)
+    keep = last_cycle(r.time, T)
     if not np.all(np.isfinite(r.coupler_mid)):
         raise NumericalError("the Exudyn response became non-finite")
     return {"time": r.time[keep] - (cycles - 1) * T, "coupler_mid": r.coupler_mid[keep],
@@ -182,8 +183,8 @@ def compare_steady(nat: dict, exu: dict, period: float) -> dict:
         "peak_difference": {"x": peak_difference(em[:, 0], nm[:, 0]), "y": peak_difference(em[:, 1], nm[:, 1])},
         "lag_s": {"x": lag_by_xcorr(em[:, 0], nm[:, 0]) * dt, "y": lag_by_xcorr(em[:, 1], nm[:, 1]) * dt},
         "sensor_nrmse": [nrmse(ev[:, j], nv[:, j]) for j in range(ev.shape[1])],
-        "native_peak_m": {"x": float(np.abs(nm[:, 0]).max()), "y": float(np.abs(nm[:, 1]).max())},
-        "exudyn_peak_m": {"x": float(np.abs(em[:, 0]).max()), "y": float(np.abs(em[:, 1]).max())},
+        "native_peak_m": peak_rms(nm).peak.as_dict(),
+        "exudyn_peak_m": peak_rms(em).peak.as_dict(),
         "time": t, "native_mid": nm, "exudyn_mid": em, "native_sensors": nv, "exudyn_sensors": ev,
     }
 
@@ -272,17 +273,12 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     progress("closed loop: Exudyn plant, uncontrolled")
     exu_u = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle)
     rc, ru = exu_c["full"], exu_u["full"]
-    last_n = native["controlled"]["time"] >= (n - 1) * T - 1e-9 * T
-    last_e = rc.time >= (n - 1) * T - 1e-9 * T
-
-    def peak(a):
-        return {"x": float(np.abs(a[:, 0]).max()), "y": float(np.abs(a[:, 1]).max())}
-
-    red = {
-        "native": {ax: 1 - peak(native["controlled"]["coupler_mid"][last_n])[ax]
-                   / peak(native["uncontrolled"]["coupler_mid"][last_n])[ax] for ax in "xy"},
-        "exudyn": {ax: 1 - peak(rc.coupler_mid[last_e])[ax] / peak(ru.coupler_mid[last_e])[ax] for ax in "xy"},
-    }
+    peak = {("native", name): cycle_metrics(native[name]["time"], native[name]["coupler_mid"], T).peak
+            for name in native}
+    peak.update({("exudyn", name): cycle_metrics(r.time, r.coupler_mid, T).peak
+                 for name, r in (("controlled", rc), ("uncontrolled", ru))})
+    red = {side: {ax: 1 - getattr(peak[side, "controlled"], ax) / getattr(peak[side, "uncontrolled"], ax)
+                  for ax in "xy"} for side in ("native", "exudyn")}
     te = rc.time
     nv = np.stack([np.interp(te, native["controlled"]["time"], native["controlled"]["voltages"][:, j])
                    for j in range(len(c.actuators))], 1)
@@ -291,9 +287,8 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     return {
         "cycles": n, "subintervals": S, "actuator_limit_V": lim,
         "reduction_of_last_cycle_peak": red,
-        "native_peak_m": {"controlled": peak(native["controlled"]["coupler_mid"][last_n]),
-                          "uncontrolled": peak(native["uncontrolled"]["coupler_mid"][last_n])},
-        "exudyn_peak_m": {"controlled": peak(rc.coupler_mid[last_e]), "uncontrolled": peak(ru.coupler_mid[last_e])},
+        **{f"{side}_peak_m": {name: peak[side, name].as_dict() for name in ("controlled", "uncontrolled")}
+           for side in ("native", "exudyn")},
         "response_nrmse": {"x": nrmse(rc.coupler_mid[:, 0], nm[:, 0]), "y": nrmse(rc.coupler_mid[:, 1], nm[:, 1])},
         "uncontrolled_response_nrmse": {ax: nrmse(ru.coupler_mid[:, j], np.interp(
             te, native["uncontrolled"]["time"], native["uncontrolled"]["coupler_mid"][:, j])) for j, ax in enumerate("xy")},

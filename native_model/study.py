@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from native_model.assembly import LinkageModel, assemble, build_model
+from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config
 from native_model.simulation import (
@@ -52,16 +53,6 @@ class Study:
     settings: dict
     model: LinkageModel
     propagators: CyclePropagators
-
-
-def peak_rms(mid: np.ndarray) -> dict:
-    """Peak and RMS of X and Y over one cycle given at S + 1 boundaries (last = first)."""
-    body = mid[:-1]
-    return {
-        "steady_peak_m": {"x": float(np.max(np.abs(body[:, 0]))), "y": float(np.max(np.abs(body[:, 1])))},
-        "steady_rms_m": {"x": float(np.sqrt(np.mean(body[:, 0] ** 2))),
-                         "y": float(np.sqrt(np.mean(body[:, 1] ** 2)))},
-    }
 
 
 def _per_actuator(cfg: Config, v: np.ndarray) -> dict:
@@ -149,6 +140,8 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     angles = np.arange(S) * 2 * np.pi / S
     Cmid = coupler_midpoint_operator(model, angles)
     Ds = assemble(model, angles, cfg.operation.crank_speed, damping="none").D_s
+    T = cfg.operation.period
+    cycle_time = np.arange(S + 1) * T / S            # the S + 1 boundaries of a steady cycle
     bar = progress(cycles * len(names)) if progress else None
     cases = {}
     for name in names:
@@ -161,10 +154,9 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
         vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
         smid = np.einsum("nij,nj->ni", Cmid[ks], ss.response.q)
-        last = slice(resp.q.shape[0] - S - 1, resp.q.shape[0])
         m = {"floquet_max_abs": ss.floquet_max_abs,
-             "last_cycle": peak_rms(mid[last]),
-             "monodromy_steady": peak_rms(smid)}
+             "last_cycle": cycle_metrics(resp.time, mid, T).as_dict(),
+             "monodromy_steady": cycle_metrics(cycle_time, smid, T).as_dict()}
         if on:
             m.update(_control_metrics(cfg, prop, resp, ss.response.voltages))
             if m["steady_state_saturates"]:
@@ -178,7 +170,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         else:
             m.update({"steady_source": "monodromy", "max_abs_voltage_V": _per_actuator(cfg, resp.voltages),
                       "saturated_fraction": 0.0})
-        m.update(peak_rms(smid))
+        m.update(cycle_metrics(cycle_time, smid, T).as_dict())
         cases[name] = CaseResult(name, resp, mid, vs, smid, m)
     if bar is not None:
         bar.close()
