@@ -30,6 +30,11 @@ another (energies are linear in the section properties, so segments superpose). 
 ``EA``, ``EI`` of a sensor pair's segment must already contain the eq. (4c) stiffening
 ``e31**2/(xi33T - d31**2 E)`` (``native_model.parameters.patch_section`` does this); the
 element does not add it again.
+
+Geometric stiffness (not part of the paper's KED model): with the nonlinear mid-plane strain
+``U' + 1/2 V'^2`` the axial strain energy adds ``eps0 K_geo`` to the stiffness about a state of
+axial strain ``eps0``; ``K_geo`` is generated with the other constants and is used only when
+``model.geometric_stiffness`` asks for it.
 """
 
 from __future__ import annotations
@@ -148,6 +153,12 @@ class ElementConstants:
         Sensor output matrix of eq. (15).
     G_a : numpy.ndarray, shape (n_a,)
         Diagonal of the actuator capacitance term of eq. (14) (this element's portions).
+    K_geo : numpy.ndarray, shape (6, 6)
+        Geometric stiffness per unit mid-plane axial strain of the composite section:
+        ``sum over segments of EA int phi_i' phi_j'`` over each segment's span (transverse
+        ``i, j``). At the axial strain ``eps0 = (u2 - u1)/L`` of the element the geometric
+        stiffness is ``eps0 K_geo`` (:func:`geometric_stiffness`); the segment ``k`` carries
+        the axial force ``N_k = EA_k eps0`` over its span.
     """
 
     L: float
@@ -162,6 +173,7 @@ class ElementConstants:
     d_a: np.ndarray
     d_s: np.ndarray
     G_a: np.ndarray
+    K_geo: np.ndarray
 
 
 def _columns(items, names):
@@ -247,7 +259,9 @@ def element_constants_many(elements) -> list[ElementConstants]:
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     seg_out = _terms.segment_terms(np.repeat(Ls, counts),
                                    *_columns(segs, ("x1", "x2", "rhoA", "rhoI", "EA", "EI")))
-    M, G, K, P_x, P_y, P_cf, P_tan = (np.add.reduceat(a, starts, axis=0) for a in seg_out)
+    EA = _columns(segs, ("EA",))[0]
+    seg_out = (*seg_out[:7], EA[:, None, None] * seg_out[7])  # K_G per unit N -> per unit strain
+    M, G, K, P_x, P_y, P_cf, P_tan, K_geo = (np.add.reduceat(a, starts, axis=0) for a in seg_out)
     mass_cols = _columns([it[2] for it in items], ("m_left", "m_right", "I_left", "I_right"))
     Mm, Mm_spin, Gm, Pxm, Pym, Pcfm, Ptanm = _terms.end_mass_terms(Ls, *mass_cols)
     names = ("x1", "x2", "e31", "area", "thickness", "y_inner", "y_outer")
@@ -260,7 +274,7 @@ def element_constants_many(elements) -> list[ElementConstants]:
         ElementConstants(
             L=float(Ls[e]), M=M[e] + Mm[e], M_spin=M[e] + Mm_spin[e], G=G[e] + Gm[e], K=K[e],
             P_x=P_x[e] + Pxm[e], P_y=P_y[e] + Pym[e], P_cf=P_cf[e] + Pcfm[e],
-            P_tan=P_tan[e] + Ptanm[e], d_a=d_a[e], d_s=d_s[e], G_a=G_a[e],
+            P_tan=P_tan[e] + Ptanm[e], d_a=d_a[e], d_s=d_s[e], G_a=G_a[e], K_geo=K_geo[e],
         )
         for e in range(len(items))
     ]
@@ -329,3 +343,19 @@ def local_matrices(const: ElementConstants, theta, dtheta, ddtheta, ddX0, ddY0):
     Pbar = (-a_x[:, None] * const.P_x - a_y[:, None] * const.P_y
             + (w * w)[:, None] * const.P_cf - al[:, None] * const.P_tan)
     return Mbar, Cbar, Kbar, Pbar
+
+
+def axial_strain(const: ElementConstants, delta) -> np.ndarray:
+    """Mid-plane axial strain ``eps0 = (u2 - u1)/L`` of local displacements `delta` (..., 6)."""
+    d = np.asarray(delta, dtype=float)
+    return (d[..., 3] - d[..., 0]) / const.L
+
+
+def geometric_stiffness(const: ElementConstants, eps0) -> np.ndarray:
+    """Geometric stiffness ``eps0 K_geo`` (..., 6, 6) at axial strain(s) `eps0` (...).
+
+    The second variation of the axial strain energy with the nonlinear strain
+    ``U' + 1/2 V'^2`` about a state of axial strain ``eps0`` and no transverse displacement
+    (see ``native_model.symbolic.appendix.K_G``); composite section (beam and layers).
+    """
+    return np.asarray(eps0, dtype=float)[..., None, None] * const.K_geo

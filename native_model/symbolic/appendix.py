@@ -121,6 +121,28 @@ def K() -> ca.Function:
     return _fn("K", [L, x1, x2, EA, EI], ["L", "x1", "x2", "EA", "EI"], [out], ["K"])
 
 
+def K_G() -> ca.Function:
+    """Geometric stiffness per unit axial force over ``[x1, x2]``, from the second variation.
+
+    The axial strain energy with the nonlinear mid-plane strain,
+    ``W = 1/2 EA int (U' + 1/2 V'^2)^2``, has the Hessian
+    ``EA int (U'_i U'_j + (U' + 1/2 V'^2) V'_i V'_j + V' V'_i (...))`` in ``delta``. At a state
+    of uniform axial strain ``eps0`` and no transverse displacement it is the linear axial
+    stiffness plus ``N int phi_i' phi_j'`` (``i, j`` transverse) with ``N = EA eps0``; the
+    output is that second part per unit ``N`` (the derivative of the Hessian in ``eps0``,
+    divided by ``EA``), i.e. the textbook ``int phi_i' phi_j'`` over the span.
+    """
+    L, x1, x2, eps0 = _syms("L", "x1", "x2", "eps0")
+    q = ca.SX.sym("delta", 6)
+    d = shape_derivatives(L)
+    strain = lambda x: d["dNu"](x) @ q + 0.5 * (d["dNv"](x) @ q) ** 2  # noqa: E731
+    W = 0.5 * integrate(lambda x: strain(x) ** 2, x1, x2, degree=8)  # EA = 1
+    H = ca.hessian(W, q)[0]
+    strained = ca.vertcat(0, 0, 0, eps0 * L, 0, 0)
+    out = ca.substitute(ca.jacobian(ca.vec(ca.substitute(H, q, strained)), eps0), eps0, 0)
+    return _fn("K_G", [L, x1, x2], ["L", "x1", "x2"], [ca.reshape(out, 6, 6)], ["K_G"])
+
+
 def K_s() -> ca.Function:
     """Sensor stiffness ``(E + e31^2/xi') (A int phi'phi', I int phi''phi'')``, ``xi' = xi33T - d31^2 E``."""
     L, x1, x2, E_eff, E, e31, xi, d31, A, I = _syms(
@@ -420,16 +442,17 @@ def segment_terms() -> ca.Function:
     """Motion-independent constants of one uniform segment.
 
     Outputs ``M = M1 + M2``, ``G = b``, ``K``, ``P_x = B2(theta=0)`` (load per unit local-x
-    rigid acceleration), ``P_y = B1(theta=0)``, ``P_cf = D1``, ``P_tan = D2 + D3``.
+    rigid acceleration), ``P_y = B1(theta=0)``, ``P_cf = D1``, ``P_tan = D2 + D3``, and
+    ``K_G`` (geometric stiffness per unit axial force over the segment's span).
     """
     L, x1, x2, rhoA, rhoI, EA, EI = _syms("L", "x1", "x2", "rhoA", "rhoI", "EA", "EI")
     M = M1()(L, x1, x2, rhoA) + M2()(L, x1, x2, rhoI)
     outs = [M, b()(L, x1, x2, rhoA), K()(L, x1, x2, EA, EI), B2()(L, x1, x2, rhoA, 0),
             B1()(L, x1, x2, rhoA, 0), D1()(L, x1, x2, rhoA),
-            D2()(L, x1, x2, rhoA) + D3()(L, x1, x2, rhoI)]
+            D2()(L, x1, x2, rhoA) + D3()(L, x1, x2, rhoI), K_G()(L, x1, x2)]
     return _fn("segment_terms", [L, x1, x2, rhoA, rhoI, EA, EI],
                ["L", "x1", "x2", "rhoA", "rhoI", "EA", "EI"], outs,
-               ["M", "G", "K", "P_x", "P_y", "P_cf", "P_tan"])
+               ["M", "G", "K", "P_x", "P_y", "P_cf", "P_tan", "K_G"])
 
 
 def end_mass_terms() -> ca.Function:

@@ -74,8 +74,11 @@ def _check_poling(poling):
         raise ValueError(f"poling must be one of {POLINGS}, got {poling!r}")
 
 
-def _energies(n_segments, actuator_poling, sensor_poling, actuator_term):
-    """Symbols and the symbolic T, W and sensor voltage of one element (see :func:`element_oracle`)."""
+def _energies(n_segments, actuator_poling, sensor_poling, actuator_term, strain="linear"):
+    """Symbols and the symbolic T, W and sensor voltage of one element (see :func:`element_oracle`).
+
+    ``strain="nonlinear"`` adds the von Karman term ``1/2 V'^2`` to the strain of eq. (3).
+    """
     _check_poling(actuator_poling)
     _check_poling(sensor_poling)
     if actuator_term not in ("corrected", "printed"):
@@ -106,8 +109,12 @@ def _energies(n_segments, actuator_poling, sensor_poling, actuator_term):
     Yd = ca.jtimes(Y, config, config_rate)
     half_speed2 = 0.5 * (Xd**2 + Yd**2)
 
-    # eq. (3): strain
+    # eq. (3): strain (plus the von Karman term for the geometric stiffness)
     eps = ca.jacobian(U, xs) - ys * ca.jacobian(dV, xs)
+    if strain == "nonlinear":
+        eps = eps + 0.5 * dV**2
+    elif strain != "linear":
+        raise ValueError(f"strain must be 'linear' or 'nonlinear', got {strain!r}")
 
     T = 0
     W = 0
@@ -116,7 +123,7 @@ def _energies(n_segments, actuator_poling, sensor_poling, actuator_term):
         t_line = _moments(half_speed2, ys, rhoA, rhoI)
         w_line = _moments(0.5 * eps**2, ys, EA, EI)
         T += integrate(lambda x: ca.substitute(t_line, xs, x), x1, x2)
-        W += integrate(lambda x: ca.substitute(w_line, xs, x), x1, x2)
+        W += integrate(lambda x: ca.substitute(w_line, xs, x), x1, x2, degree=8)
 
     # concentrated masses at the nodes: translation of the node, rotation theta + phi_end
     m_L, m_R, I_L, I_R = (masses[i] for i in range(4))
@@ -139,7 +146,7 @@ def _energies(n_segments, actuator_poling, sensor_poling, actuator_term):
     xi_s = z["xi33T"] - z["d31"] ** 2 * z["E"]
     stiff = 0.5 * z["e31"] ** 2 / xi_s * eps**2
     line = _layer_pair(stiff, ys, z["y1"], z["y2"], z["A"], "same")
-    W += integrate(lambda x: ca.substitute(line, xs, x), z["x1"], z["x2"])
+    W += integrate(lambda x: ca.substitute(line, xs, x), z["x1"], z["x2"], degree=8)
     b_s = z["A"] / (2 * (z["y2"] - z["y1"]))
     charge_line = _layer_pair(z["e31"] / z["h"] * eps, ys, z["y1"], z["y2"], z["A"], sensor_poling)
     charge = integrate(lambda x: ca.substitute(charge_line, xs, x), z["x1"], z["x2"])
@@ -245,3 +252,29 @@ def energy_function(
     args = [e["L"], e["seg"], e["masses"], e["act"], e["sen"], e["q"], e["qd"], m["theta"],
             m["dtheta"], m["dX0"], m["dY0"], e["va"]]
     return ca.Function("element_energy", args, [e["T"], e["W"], e["v_s"]], names, ["T", "W", "v_s"])
+
+
+def tangent_stiffness_oracle(n_segments: int = 1, sensor_poling: str = "reverse") -> ca.Function:
+    """Hessian of the element's strain energy with the nonlinear strain ``U' + 1/2 V'^2``.
+
+    The judge of the geometric stiffness: about a state ``delta`` of uniform axial strain
+    and no transverse displacement it must equal ``K + eps0 K_geo`` of the runtime element.
+
+    Parameters
+    ----------
+    n_segments : int
+        Number of uniform segments.
+    sensor_poling : {"reverse", "same"}
+        Poling of the sensor pair (its eq. (4c) stiffening strains nonlinearly too).
+
+    Returns
+    -------
+    casadi.Function
+        Inputs ``L``, ``seg``, ``sen`` (as :func:`element_oracle`) and ``delta`` (6); output
+        ``K_t`` (6x6), the Hessian of W in ``delta`` at zero actuator voltage.
+    """
+    e = _energies(n_segments, "reverse", sensor_poling, "corrected", strain="nonlinear")
+    W = ca.substitute(e["W"], e["va"], 0)
+    K_t = ca.hessian(W, e["q"])[0]
+    return ca.Function("tangent_stiffness_oracle", [e["L"], e["seg"], e["sen"], e["q"]],
+                       [ca.densify(K_t)], ["L", "seg", "sen", "delta"], ["K_t"])

@@ -18,9 +18,9 @@ import pytest
 
 from crosscheck.commands import codegen as command
 from native_model._generated import element_terms
-from native_model.element import element_constants, local_matrices
+from native_model.element import element_constants, geometric_stiffness, local_matrices
 from native_model.symbolic import appendix, codegen
-from native_model.symbolic.derive import element_oracle
+from native_model.symbolic.derive import element_oracle, tangent_stiffness_oracle
 from native_model.symbolic.sample import random_element, random_motion
 
 
@@ -68,6 +68,24 @@ def test_runtime_element_equals_lagrangian_oracle(act, sen, seed):
     for name, value in {"M": M[0], "C": C[0], "K": K[0], "P": P[0], "d_a": c.d_a, "G_a": c.G_a,
                         "d_s": c.d_s}.items():
         assert _rel(value, np.array(ref[name]).reshape(np.shape(value))) < 1e-12, name
+
+
+@pytest.mark.parametrize("sen", ["reverse", "same"])
+def test_geometric_stiffness_equals_second_variation_of_the_energy(sen):
+    """``K + eps0 K_geo`` (generated code) against the CasADi Hessian of the element's strain
+    energy with the nonlinear strain ``U' + 1/2 V'^2`` (beam, actuator and sensor layers over
+    their spans) at a state of uniform axial strain and no transverse displacement. Exact on
+    both sides: 1e-12 relative (rounding). The linear K alone misses by ``eps0 K_geo``
+    (~1e-2 relative here), so the check can fail."""
+    rng = np.random.default_rng(21)
+    el = random_element(rng, "reverse", sen)
+    inp = el.oracle_inputs()
+    f = tangent_stiffness_oracle(3, sen)
+    c = element_constants(*el.runtime_args())
+    for u1, eps0 in ((0.0, 0.013), (0.4, -0.02)):
+        K_t = np.array(f(inp["L"], inp["seg"], inp["sen"], [u1, 0, 0, u1 + eps0 * el.L, 0, 0]))
+        assert _rel(c.K + geometric_stiffness(c, eps0), K_t) < 1e-12
+        assert _rel(c.K, K_t) > 1e-3
 
 
 def test_oracle_load_does_not_depend_on_frame_velocity():
