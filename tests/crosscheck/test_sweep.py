@@ -94,6 +94,27 @@ def test_two_point_sweep_equals_two_direct_runs_bit_for_bit(paper_cfg, tmp_path)
     assert {p.name for p in paths} >= {"sweep.json", "sweep.html", "campbell.png", "floquet.png", "peak.png"}
 
 
+@pytest.mark.exudyn
+def test_exudyn_point_is_the_cross_checks_single_speed_comparison(paper_cfg, tmp_path):
+    """With both solvers a point's NRMSE per native variant is the cross-check's comparison
+    at that speed (bit for bit), and the NRMSE chart is drawn."""
+    from dataclasses import replace
+
+    from crosscheck.scenarios import QUICK, uncontrolled_response
+
+    spec = SweepSpec(solver="both", control="off", cycles=1, subintervals=120, exudyn_cycles=2,
+                     exudyn_steps_per_cycle=500, exudyn_subintervals=360)
+    summary, paths = run_sweep(paper_cfg, [(SPEED_KEY, [300.0])], spec, tmp_path, serial=True)
+    rec = summary["points"][0]
+    assert rec["status"] == "ok", rec["error"]
+    st = replace(QUICK, response_mesh=2, subintervals=360, exudyn_cycles=2, steps_per_cycle=500)
+    direct = uncontrolled_response(paper_cfg, st, 300.0, progress=lambda s: None)
+    assert set(rec["nrmse"]) == {"ked"}
+    assert {ax: rec["nrmse"]["ked"][ax] for ax in "xy"} == direct["nrmse"]
+    assert rec["exudyn"]["uncontrolled"]["steady_peak_m"] == direct["exudyn_peak_m"]
+    assert (tmp_path / "nrmse.png") in paths
+
+
 def test_failed_point_is_recorded_and_the_sweep_goes_on(paper_cfg, tmp_path):
     def compute(cfg, spec):
         if cfg.operation.crank_speed_rpm == 200.0:
