@@ -17,16 +17,45 @@ def running(paper_cfg):
     return model, sys_, complex_modes(sys_, track=False)
 
 
+#: Bi-orthogonality of independently computed left and right eigenvectors, relative to
+#: ``|y_r| |x_s|`` (y_r = A^T chi'_r the left eigenvector of -A^-1 B): a backward-stable
+#: eigensolver returns each pair exactly for a perturbation of relative size O(n eps), so
+#: ``y_r^T x_s`` is O(n eps) on that scale whatever the eigenvalue conditioning
+#: (|y_r| |x_r| = 1 / |cos| reaches 2e6 here). Measured up to 180 eps across damping models
+#: and crank angles; 1000 eps.
+BIORTH_TOL = 1000 * np.finfo(float).eps
+
+
+def _biorthogonality_error(cm, i):
+    """Largest off-diagonal ``|chi'_r^T A chi_s|`` and ``|chi'_r^T B chi_s|``, each relative to
+    its conditioning scale ``|y_r| |x_s|`` (``|y_r| |lambda_s| |x_s|`` for B)."""
+    X, Y = cm.X[i], cm.A[i].T @ cm.Xl[i]
+    scale = np.outer(np.linalg.norm(Y, axis=0), np.linalg.norm(X, axis=0))
+    out = []
+    for G, sc in ((cm.Xl[i].T @ cm.A[i] @ X, scale), (cm.Xl[i].T @ cm.B[i] @ X, scale * np.abs(cm.lam[i]))):
+        off = np.abs(G - np.diag(np.diag(G)))
+        out.append(np.max(off / sc))
+    return max(out)
+
+
 def test_bi_orthogonality(running):
-    """chi'_r^T A chi_s = a_r delta_rs and chi'_r^T B chi_s = b_r delta_rs (eq. 21), to 1e-10."""
+    """chi'_r^T A chi_s = a_r delta_rs and chi'_r^T B chi_s = b_r delta_rs (eq. 21), with the
+    documented normalisation a_r = 1 to rounding (measured 4e-15; b_r = -lambda_r is checked
+    in the next test)."""
     _, _, cm = running
     for i in range(len(ANG)):
-        XtA = cm.Xl[i].T @ cm.A[i] @ cm.X[i]
-        XtB = cm.Xl[i].T @ cm.B[i] @ cm.X[i]
-        for G, d in ((XtA, cm.a[i]), (XtB, cm.b[i])):
-            off = G - np.diag(np.diag(G))
-            assert np.max(np.abs(off)) <= 1e-10 * np.max(np.abs(d))
-            assert np.allclose(np.diag(G), d, rtol=1e-12)
+        assert _biorthogonality_error(cm, i) <= BIORTH_TOL
+        np.testing.assert_allclose(cm.a[i], 1.0, rtol=0, atol=1e-13)
+
+
+def test_bi_orthogonality_check_fails_for_a_mispaired_left_vector(running):
+    """The check can fail: swapping the left vectors of two modes makes the off-diagonal
+    entries O(1) on the conditioning scale."""
+    from dataclasses import replace
+    _, _, cm = running
+    Xl = cm.Xl.copy()
+    Xl[:, :, [2, 4]] = Xl[:, :, [4, 2]]
+    assert _biorthogonality_error(replace(cm, Xl=Xl), 0) > 1e6 * BIORTH_TOL
 
 
 def test_eigenvalues_from_21_are_the_eigenvalues(running):
@@ -145,10 +174,7 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
     lam = cm.lam[0]
     assert np.all(lam[0:2 * npr:2].imag > 0) and np.allclose(lam[1:2 * npr:2], np.conj(lam[0:2 * npr:2]))
     assert np.all(lam[2 * npr:].imag == 0) and np.all(lam[2 * npr:].real < 0)
-    G = cm.Xl[0].T @ cm.A[0] @ cm.X[0]
-    # measured 1.6e-10: closely spaced real eigenvalues make their eigenvectors less accurate
-    # than the pairs' (4e-11 in test_bi_orthogonality)
-    assert np.max(np.abs(G - np.diag(np.diag(G)))) <= 5e-10
+    assert _biorthogonality_error(cm, 0) <= BIORTH_TOL
     # the beta rule: mode 1 of the frozen linkage at crank angle 0 has exactly the ratio
     cm0 = complex_modes(assemble(model, [0.0], 0.0), track=False)
     assert cm0.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=1e-9)

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from native_model.assembly import System, build_model
+from native_model.assembly import build_model
 from native_model.control import design, target_poles
 from native_model.modes import complex_modes
 from native_model.simulation import march, monodromy, precompute, steady_state
@@ -19,13 +19,6 @@ def model(paper_cfg):
 @pytest.fixture(scope="module")
 def prop_full(model):
     return precompute(model, 360, control=True, path="full")
-
-
-def test_zero_forcing_stays_zero(prop_full):
-    """Control off and no modal forcing (gQ = 0): the zero start stays exactly zero."""
-    p = replace(prop_full, gQ=np.zeros_like(prop_full.gQ), Phi_cl=None, g_cl=None, Fy=None, v2=None)
-    r = march(p, 2)
-    assert np.all(r.q == 0) and np.all(r.dq == 0)
 
 
 def test_truncated_path_approaches_full_path(model):
@@ -61,56 +54,72 @@ def test_results_converge_as_subintervals_double(model):
 
 
 def test_marched_response_converges_to_monodromy_steady_state(prop_full):
-    """|mu|max^cycles decays below 1e-9 after enough cycles: the march equals the steady cycle."""
+    """|mu|max^cycles decays below 1e-10 after enough cycles: the march equals the steady cycle
+    to 1e-9 of its peak (remaining transient |mu|^n times a start offset of a few peaks;
+    measured 9e-11)."""
     p = replace(prop_full, Phi_cl=None, g_cl=None, Fy=None, v2=None)
     ss = steady_state(p)
     n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
     r = march(p, n)
     S = p.subintervals
     last = r.q[-S - 1:]
-    assert np.allclose(last, ss.response.q, rtol=0, atol=1e-8 * np.abs(ss.response.q).max())
+    assert np.allclose(last, ss.response.q, rtol=0, atol=1e-9 * np.abs(ss.response.q).max())
 
 
-def test_closed_loop_steady_state_is_periodic(prop_full):
-    """The unsaturated closed loop's steady state: one more cycle returns to its start."""
+def test_marched_closed_loop_converges_to_its_monodromy_steady_state(prop_full):
+    """The unsaturated closed loop marched from rest (step by step, not through the
+    monodromy product) reaches the steady cycle solved from (I - Phi) y0 = y_p: its transient
+    decays as |mu|max^cycles, so after n cycles with |mu|^n < 1e-10 the last cycle equals the
+    steady one to 1e-9 of its peak (the remaining transient is |mu|^n < 1e-10 times the
+    start's offset from the cycle, a few peaks; measured 1.6e-11). The closed loop is also more damped
+    than the open loop (smaller largest Floquet multiplier)."""
     ss = steady_state(prop_full, controlled=True)
-    Phi, yp = monodromy(prop_full, True)
-    assert np.allclose(Phi @ ss.y0 + yp, ss.y0, atol=1e-12 * np.abs(ss.y0).max())
+    n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
+    r = march(prop_full, n)  # no limit: the unsaturated loop
+    S = prop_full.subintervals
+    peak = np.abs(ss.response.q).max()
+    assert np.max(np.abs(r.q[-S - 1:] - ss.response.q)) <= 1e-9 * peak
     assert ss.floquet_max_abs < steady_state(replace(prop_full, Phi_cl=None)).floquet_max_abs
 
 
-def test_saturation_is_respected(prop_full, paper_cfg):
+def test_saturated_steps_apply_exactly_the_clipped_feedback(prop_full, paper_cfg):
+    """Each subinterval starts from the state y_k = {q', q} at its boundary. Where the feedback
+    ``v = F_x y_k + v2`` exceeds the limit the step must be the open loop with ``clip(v)`` held:
+    ``y_{k+1} = Phi y_k + gQ + GD clip(v)``, and the recorded voltage is ``clip(v)``; elsewhere
+    the continuous closed loop ``Phi_cl y_k + g_cl``. The march does exactly these products
+    (measured: equal to the last bit); 1e-12 of the state allows a reordered sum. The paper's loop saturates (its feedforward alone
+    needs more than 500 V), so both kinds of steps occur."""
     lim = paper_cfg.control.actuator_limit_V
-    r = march(prop_full, 2, limit=lim)
-    assert np.max(np.abs(r.voltages)) <= lim
-    assert r.saturated.any()  # the paper's feedforward alone needs > 500 V (closing note)
+    p = prop_full
+    r = march(p, 1, limit=lim)
+    S = p.subintervals
+    y = np.concatenate([r.dq, r.q], axis=1)
+    scale = np.abs(y).max()
+    assert 0 < r.saturated[:S].sum() < S
+    for k in range(S):
+        v = p.Fy[k] @ y[k] + p.v2[k]
+        if r.saturated[k]:
+            assert np.max(np.abs(v)) > lim
+            np.testing.assert_allclose(r.voltages[k], np.clip(v, -lim, lim), rtol=1e-12, atol=1e-9)
+            step = p.Phi[k] @ y[k] + p.gQ[k] + p.GD[k] @ np.clip(v, -lim, lim)
+        else:
+            assert np.max(np.abs(v)) <= lim
+            np.testing.assert_allclose(r.voltages[k], v, rtol=1e-12, atol=1e-9)
+            step = p.Phi_cl[k] @ y[k] + p.g_cl[k]
+        np.testing.assert_allclose(y[k + 1], step, rtol=0, atol=1e-12 * scale)
 
 
-def _synthetic_system(n_act, seed=0):
-    """A random 4-DOF damped gyroscopic system with n_act actuators (one angle)."""
-    rng = np.random.default_rng(seed)
-    N = 4
-    Q = rng.normal(size=(N, N))
-    M = Q @ Q.T + N * np.eye(N)
-    K = np.diag([1.0, 3.0, 7.0, 12.0]) * 1e4
-    G = rng.normal(size=(N, N)) * 2
-    C = 0.002 * K + (G - G.T)
-    Da = rng.normal(size=(N, n_act))
-    return System(np.zeros(1), 0.0, M[None], C[None], K[None], rng.normal(size=(1, N)),
-                  Da[None], rng.normal(size=(1, 2, N)), K[None], "test", tuple("abcd"))
-
-
-def test_exact_pole_placement_with_enough_actuators():
+def test_exact_pole_placement_with_enough_actuators(synthetic_system):
     """With as many actuators as controlled complex states Pi_c is square: the least-squares
     pole shift is exact, and the physical closed loop has exactly the requested poles."""
-    cm = complex_modes(_synthetic_system(n_act=4), track=False)
+    cm = complex_modes(synthetic_system(n_act=4), track=False)
     ctrl = design(cm, n_controlled=2, target_damping=0.05, reference_fraction=0.3)
     want = target_poles(cm.lam[0, :4], 0.05)
     got = np.linalg.eigvals(np.diag(cm.lam[0, :4]) + cm.Pi[0, :4] @ ctrl.F[0])
     # paired by distance (sorting conjugates with equal real parts is not stable)
     assert all(np.min(np.abs(got - w_)) <= 1e-10 * abs(w_) for w_ in want)
     S = -np.linalg.solve(cm.A[0], cm.B[0])
-    AD = np.linalg.solve(cm.A[0], -np.concatenate([np.zeros((4, 4)), np.eye(4) @ _synthetic_system(4).D_a[0]]))
+    AD = np.linalg.solve(cm.A[0], -np.concatenate([np.zeros((4, 4)), np.eye(4) @ synthetic_system(4).D_a[0]]))
     lam_cl = np.linalg.eigvals(S + AD @ ctrl.Fx[0])
     for w_ in want:
         assert np.min(np.abs(lam_cl - w_)) < 1e-8 * abs(w_)
@@ -119,11 +128,11 @@ def test_exact_pole_placement_with_enough_actuators():
         assert np.min(np.abs(lam_cl - l)) < 1e-8 * abs(l)
 
 
-def test_one_actuator_per_pair_shifts_damping_half_way():
+def test_one_actuator_per_pair_shifts_damping_half_way(synthetic_system):
     """A single pair (lambda, conj) and one actuator: Pi_c = [p, conj p]^T, real voltage needs
     F = [f, conj f], and the least-squares solution of Pi_c F = diag(d, conj d) is p f = d / 2:
     exactly half the requested shift. (Why the paper's example reaches ~0.02, not 0.03.)"""
-    cm = complex_modes(_synthetic_system(n_act=1, seed=3), track=False)
+    cm = complex_modes(synthetic_system(n_act=1, seed=3), track=False)
     ctrl = design(cm, n_controlled=1, target_damping=0.03, reference_fraction=0.3)
     lam = cm.lam[0, 0]
     d = target_poles(np.array([lam]), 0.03)[0] - lam

@@ -1,0 +1,85 @@
+"""The controller's defining equations (section 3.2, eq. 29-32) on systems where they can be
+met exactly, and their least-squares conditions where they cannot.
+
+``z_c' = Lambda_c z_c + Pi_c v_a + w_c`` with ``v_a = F z_c + v_2``: the feedforward must turn
+the modal forcing ``w_c`` into ``f_re = f w_c`` (eq. 31), i.e. ``Pi_c v_2 = (f - 1) w_c``; the
+pole shift must give ``Lambda_c + Pi_c F`` the requested poles (tested in
+``test_simulation.py``).
+"""
+
+import numpy as np
+import pytest
+
+from native_model.assembly import assemble, build_model
+from native_model.control import design, target_poles
+from native_model.modes import complex_modes
+
+
+def test_square_feedforward_turns_the_forcing_into_the_reference(synthetic_system):
+    """Two controlled pairs and four actuators: Pi_c is square and invertible, so eq. (32)
+    holds exactly: ``Pi_c v2 = (f - 1) w_c`` (the closed modal forcing is ``f w_c``). Measured
+    2.2e-13 relative (a 4x4 normal-equation solve with cond(Pi_c^H Pi_c) = 2e6, so ~1e-10 is
+    the bound); tolerance 100 eps cond, as below. The opposite sign of v2 gives
+    ``(1 - f) w_c``, an O(1) miss."""
+    cm = complex_modes(synthetic_system(n_act=4, seed=2), track=False)
+    for f in (0.0, 0.3, 1.7):
+        ctrl = design(cm, n_controlled=2, target_damping=0.05, reference_fraction=f)
+        Pi_c, w_c = cm.Pi[0, :4], cm.w[0, :4]
+        tol = _solve_tol(Pi_c) * np.abs(w_c).max()
+        np.testing.assert_allclose(Pi_c @ ctrl.v2[0], (f - 1.0) * w_c, rtol=0, atol=tol)
+        # the closed-loop forcing of the controlled modes is f w_c
+        np.testing.assert_allclose(w_c + Pi_c @ ctrl.v2[0], f * w_c, rtol=0, atol=tol)
+
+
+def _solve_tol(Pi_c):
+    """Relative accuracy of a least-squares solve through the normal equations."""
+    return 100 * np.finfo(float).eps * np.linalg.cond(np.conj(Pi_c).T @ Pi_c)
+
+
+@pytest.fixture(scope="module")
+def paper_modes(paper_cfg):
+    model = build_model(paper_cfg)
+    sys_ = assemble(model, np.radians([40.0, 220.0]), paper_cfg.operation.crank_speed)
+    return complex_modes(sys_, track=False)
+
+
+def test_rectangular_feedforward_is_the_least_squares_solution(paper_modes, paper_cfg):
+    """The paper's example: 6 modal rows, 3 actuators. v2 must satisfy the normal equations
+    of ``min |Pi_c v - (f - 1) w_c|`` over real v: ``Re(Pi_c^H (Pi_c v2 - (f - 1) w_c)) = 0``
+    (the residual orthogonal to every real actuator direction). Measured 2e-16 of
+    ``|Pi_c|^2 |v2|``; tolerance 100 eps cond(Pi_c^H Pi_c), the accuracy of the normal-equation
+    solve. A sign flip of the right-hand side misses by ``2 |Pi_c^H w_c|``, ~1 on this scale."""
+    c = paper_cfg.control
+    ctrl = design(paper_modes, c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
+    k = 2 * c.controlled_modes
+    for i in range(paper_modes.lam.shape[0]):
+        Pi_c, w_c = paper_modes.Pi[i, :k], paper_modes.w[i, :k]
+        r = Pi_c @ ctrl.v2[i] - (c.reference_fraction - 1.0) * w_c
+        g = (np.conj(Pi_c).T @ r).real
+        scale = np.linalg.norm(Pi_c, 2) ** 2 * np.linalg.norm(ctrl.v2[i])
+        assert np.max(np.abs(g)) <= _solve_tol(Pi_c) * scale
+        assert np.max(np.abs(np.conj(Pi_c).T @ w_c)) > 0.1 * scale  # measured 1.0: not empty
+
+
+def test_rectangular_pole_shift_is_the_least_squares_solution(paper_modes, paper_cfg):
+    """``F`` minimises ``|Pi_c F - dLambda|`` column by column: the normal equations
+    ``Pi_c^H (Pi_c F - dLambda) = 0`` hold (dLambda = diag(target - lambda)). Measured 1e-16
+    relative; tolerance as above."""
+    c = paper_cfg.control
+    ctrl = design(paper_modes, c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
+    k = 2 * c.controlled_modes
+    for i in range(paper_modes.lam.shape[0]):
+        lam = paper_modes.lam[i, :k]
+        dL = np.diag(target_poles(lam, c.target_damping_ratio) - lam)
+        Pi_c = paper_modes.Pi[i, :k]
+        g = np.conj(Pi_c).T @ (Pi_c @ ctrl.F[i] - dL)
+        assert np.max(np.abs(g)) <= _solve_tol(Pi_c) * np.linalg.norm(Pi_c, 2) * np.abs(dL).max()
+
+
+def test_target_poles_keep_the_frequency_and_set_the_damping():
+    """``|p| = |lambda|``, ``-Re p / |p| = zeta``, same half plane of Im (exact up to rounding)."""
+    lam = np.array([-1.0 + 100.0j, -1.0 - 100.0j, -30.0 + 4000.0j])
+    p = target_poles(lam, 0.03)
+    np.testing.assert_allclose(np.abs(p), np.abs(lam), rtol=1e-15)
+    np.testing.assert_allclose(-p.real / np.abs(p), 0.03, rtol=1e-13)
+    assert np.all(np.sign(p.imag) == np.sign(lam.imag))
