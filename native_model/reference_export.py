@@ -27,7 +27,8 @@ from native_model.modes import complex_modes, frozen_modes
 from native_model.parameters import Config
 from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
 from reference_bundle.files import quantity_entry
-from reference_bundle.spec import FORMAT_NAME, FORMAT_VERSION, QUANTITIES
+from native_model.terms import assembled_terms, element_terms, term_constants
+from reference_bundle.spec import FORMAT_NAME, FORMAT_VERSION, QUANTITIES, TERMS_OF, term_name
 
 #: Crank angles of the assembly, mode and controller stages: every 30 deg samples the
 #: whole cycle (the first mode moves by ~25% over it) while keeping the bundle small.
@@ -59,9 +60,13 @@ CONTROLLER_CONVENTION = (
     "of each pair first), the first n_c pairs controlled. Eigenvector normalisation: each "
     "right eigenvector's displacement part (the last N entries of chi) has unit Euclidean "
     "norm and its largest-modulus displacement entry is real positive; left eigenvectors "
-    "scaled so a_r = chi'_r^T A chi_r = 1. F (modal, complex) depends on this normalisation "
-    "(verify compares it per column up to one complex factor); Fx = F W_c with W_c rows "
-    "chi'_r^T A / a_r is real and independent of it, as are v2 and the achieved damping.")
+    "scaled so a_r = chi'_r^T A chi_r = 1. Fx = F W_c (W_c rows chi'_r^T A / a_r, real), v2 "
+    "and the achieved damping do not depend on each eigenvector's phase, but they do depend "
+    "on the eigenvectors' relative scale, because the least-squares pole shift and "
+    "feedforward weight the modes by it: with mass-normalised eigenvectors Fx moves by 0.25 "
+    "of its norm. F (modal, complex) depends on both; verify compares it per column up to "
+    "one complex factor. Achieved damping: one ratio per controlled conjugate pair (the "
+    "2 n_c eigenvalues of Lambda_c + Pi_c F come in pairs), ascending.")
 
 UNITS_CONVENTION = (
     "SI throughout: m, rad, s, kg, N, V, Hz for frozen frequencies, rad/s for eigenvalues. "
@@ -100,10 +105,20 @@ def reference_elements(model: LinkageModel) -> list:
     return out
 
 
+def split_arrays(stage: str, names: tuple, parts: dict) -> dict:
+    """The term quantities of `stage`: ``{stage.X[term]: array}`` for the matrices `names`
+    (in the order of each term's tuple in `parts`) and the terms :data:`TERMS_OF` lists."""
+    return {term_name(f"{stage}.{X}", t): parts[t][k]
+            for k, X in enumerate(names) for t in TERMS_OF[f"{stage}.{X}"]}
+
+
 def element_stage(model: LinkageModel, crank_angle: float, omega: float) -> tuple[list, dict]:
-    """Local matrices of the reference elements at the rigid motion of `crank_angle` (rad)."""
+    """Local matrices of the reference elements at the rigid motion of `crank_angle` (rad),
+    whole and split into their terms (:mod:`native_model.terms`)."""
     n_a, n_s = len(model.cfg.actuators), len(model.cfg.sensors)
+    consts = term_constants(model)
     info, rows = [], {k: [] for k in ("motion_state", "Mbar", "Cbar", "Kbar", "Pbar", "d_a", "d_s")}
+    split = []
     for e in reference_elements(model):
         el, const = model.mesh.elements[e], model.constants[e]
         fr = model.fourbar.frame(el.link, el.s0, np.array([crank_angle]), omega)
@@ -114,9 +129,13 @@ def element_stage(model: LinkageModel, crank_angle: float, omega: float) -> tupl
         ds[model.sensor_of[e]] = const.d_s
         for k, v in zip(rows, (np.concatenate(state), Mb[0], Cb[0], Kb[0], Pb[0], da, ds)):
             rows[k].append(v)
+        split.append(split_arrays("element", ("Mbar", "Cbar", "Kbar", "Pbar"),
+                                  element_terms(consts, e, state)))
         info.append({"link": el.link, "index": el.index, "s0_m": el.s0, "s1_m": el.s1,
                      "global_index": e})
-    return info, {f"element.{k}": np.array(v) for k, v in rows.items()}
+    out = {f"element.{k}": np.array(v) for k, v in rows.items()}
+    out.update({k: np.concatenate([s[k] for s in split]) for k in split[0]})
+    return info, out
 
 
 def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
@@ -128,6 +147,9 @@ def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
     ctrl = design(cm, cfg.control.controlled_modes, cfg.control.target_damping_ratio,
                   cfg.control.reference_fraction)
     out = {f"assembly.{k}": getattr(sys_, k) for k in ("M", "C", "K", "P", "D_a", "D_s")}
+    out.update(split_arrays("assembly", ("M", "C", "K", "P"),
+                            assembled_terms(model, term_constants(model), angles,
+                                            cfg.operation.crank_speed)))
     out["frozen_modes.frequencies_hz"] = np.array([f.frequencies_hz for f in fm])
     out["complex_modes.eigenvalues"] = cm.lam[:, 0:2 * cfg.control.retained_modes:2]
     out["controller.F"] = ctrl.F

@@ -15,12 +15,15 @@ from scipy.optimize import linear_sum_assignment
 
 from native_model.errors import InputError
 from reference_bundle.files import Bundle
-from reference_bundle.spec import ASSEMBLY_ROUNDOFF, PARAMETER_RTOL, QUANTITIES, STAGES, QuantitySpec
+from reference_bundle.spec import PARAMETER_RTOL, QUANTITIES, SPECS, STAGES, QuantitySpec
 
 
 @dataclass(frozen=True)
 class Check:
-    """The outcome of one compared quantity."""
+    """The outcome of one quantity: compared (error, tolerance) or not provided.
+
+    ``error`` is NaN when the candidate does not provide the quantity.
+    """
 
     stage: str
     quantity: str
@@ -29,9 +32,24 @@ class Check:
     detail: str = ""
 
     @property
+    def provided(self) -> bool:
+        """True when the candidate gives the quantity (or every term of it)."""
+        return not math.isnan(self.error)
+
+    @property
     def ok(self) -> bool:
-        """True when the error is within the tolerance."""
+        """True when provided and within the tolerance."""
         return bool(self.error <= self.tolerance)
+
+    @property
+    def failed(self) -> bool:
+        """True when provided and outside the tolerance."""
+        return self.provided and not self.ok
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``FAIL`` or ``not provided``."""
+        return "not provided" if not self.provided else "ok" if self.ok else "FAIL"
 
 
 def _flatten(obj, prefix=""):
@@ -86,19 +104,12 @@ def _check_names(ref: Bundle, cand: Bundle) -> np.ndarray:
 
 
 def _check_entry(name: str, ref: Bundle, cand: Bundle) -> None:
-    re_ = ref.meta["quantities"][name]
-    ce = cand.meta["quantities"].get(name)
-    if ce is None:
-        raise InputError(f"{cand.path}: field quantities.{name}: missing")
-    if ce["shape"] != re_["shape"]:
-        raise InputError(f"{cand.path}: field quantities.{name}.shape: expected {re_['shape']}, "
-                         f"got {ce['shape']}")
-    if ce["unit"] != re_["unit"]:
-        raise InputError(f"{cand.path}: field quantities.{name}.unit: expected {re_['unit']!r}, "
-                         f"got {ce['unit']!r}")
-    if ce["dtype"] != re_["dtype"]:
-        raise InputError(f"{cand.path}: field quantities.{name}.dtype: expected {re_['dtype']}, "
-                         f"got {ce['dtype']}")
+    re_, ce = ref.meta["quantities"][name], cand.meta["quantities"][name]
+    for key in ("shape", "unit", "dtype"):
+        if ce[key] != re_[key]:
+            want, got = (repr(re_[key]), repr(ce[key])) if key == "unit" else (re_[key], ce[key])
+            raise InputError(f"{cand.path}: field quantities.{name}.{key}: expected {want}, "
+                             f"got {got}")
 
 
 def reorder(spec: QuantitySpec, arr: np.ndarray, perm: np.ndarray) -> np.ndarray:
@@ -110,7 +121,7 @@ def reorder(spec: QuantitySpec, arr: np.ndarray, perm: np.ndarray) -> np.ndarray
     return arr
 
 
-def _scaled_error(diff: np.ndarray, ref: np.ndarray, scale_axes: tuple) -> float:
+def scaled_error(diff: np.ndarray, ref: np.ndarray, scale_axes: tuple) -> float:
     """``max |diff| / scale`` with the reference's max-abs over `scale_axes` as the scale."""
     if diff.size == 0:
         return 0.0
@@ -137,7 +148,7 @@ def _column_scale_error(c: np.ndarray, r: np.ndarray) -> float:
     den = np.einsum("nmk,nmk->nk", np.conj(c), c)
     with np.errstate(divide="ignore", invalid="ignore"):
         fac = np.where(den == 0, 0.0, num / den)
-    return _scaled_error(c * fac[:, None, :] - r, r, (1, 2))
+    return scaled_error(c * fac[:, None, :] - r, r, (1, 2))
 
 
 def _worst_entry(diff: np.ndarray) -> str:
@@ -147,49 +158,108 @@ def _worst_entry(diff: np.ndarray) -> str:
     return f"largest difference at index {[int(i) for i in np.unravel_index(np.argmax(np.abs(diff)), diff.shape)]}"
 
 
-def compare_quantity(spec: QuantitySpec, ref: np.ndarray, cand: np.ndarray) -> Check:
-    """One quantity's check (candidate already in the reference's DOF order)."""
+def compare_quantity(spec: QuantitySpec, ref: np.ndarray, cand: np.ndarray,
+                     scale: np.ndarray | None = None) -> Check:
+    """One quantity's check (candidate already in the reference's DOF order).
+
+    `scale` is the array whose max-abs sets the error scale (default `ref`; for a term, the
+    whole quantity it is part of).
+    """
     detail = ""
     if spec.compare == "paired":
         err = _paired_error(cand, ref)
     elif spec.compare == "column_scale":
         err = _column_scale_error(cand, ref)
     else:
-        err = _scaled_error(cand - ref, ref, spec.scale_axes)
-        detail = _worst_entry(cand - ref) if err > spec.rtol else ""
+        diff = cand - ref
+        err = scaled_error(diff, ref if scale is None else scale, spec.scale_axes)
+        if err > spec.rtol:
+            detail = (_worst_entry(diff) if np.any(cand) else
+                      "all zeros: leave a quantity out to mark it not provided")
     return Check(spec.stage, spec.name, err, spec.rtol, detail)
 
 
-def compare(ref: Bundle, cand: Bundle) -> list[Check]:
-    """All checks in stage order; InputError when the candidate is structurally unusable."""
+def _given_terms(ref: Bundle, cand: Bundle, whole: str) -> list:
+    return [q.name for q in QUANTITIES if q.part_of == whole and q.name in ref.arrays
+            and q.name in cand.arrays]
+
+
+def align(ref: Bundle, cand: Bundle) -> dict:
+    """The candidate's arrays in the reference's DOF order, with the sum of a split quantity
+    derived from its terms when the candidate gives every term but not the sum. Quantities
+    the reference does not hold are left out (nothing to compare them with).
+
+    Raises InputError when the names or a quantity's shape, unit or dtype do not fit.
+    """
     perm = _check_names(ref, cand)
+    unknown = sorted(set(cand.arrays) - set(SPECS))
+    if unknown:
+        raise InputError(f"{cand.path}: field quantities.{unknown[0]}: not a quantity of the "
+                         f"format (a misspelt name would read as not provided)")
+    out = {}
+    for name in set(cand.arrays) & set(ref.arrays):
+        _check_entry(name, ref, cand)
+        out[name] = reorder(SPECS[name], cand.arrays[name], perm)
+    for whole in {q.part_of for q in QUANTITIES if q.part_of}:
+        terms = [q.name for q in QUANTITIES if q.part_of == whole and q.name in ref.arrays]
+        if whole not in out and terms and all(t in out for t in terms):
+            out[whole] = sum(out[t] for t in terms)
+    return out
+
+
+def compare(ref: Bundle, cand: Bundle, aligned: dict | None = None) -> list[Check]:
+    """All checks in stage order, ``not provided`` for what the candidate leaves out.
+
+    Terms of a split quantity are listed only when the candidate gives at least one term of
+    it. InputError when the candidate is structurally unusable.
+    """
+    aligned = align(ref, cand) if aligned is None else aligned
     checks = [compare_parameters(ref.meta["parameters"], cand.meta["parameters"], cand.path)]
     for stage in STAGES[1:]:
         for spec in QUANTITIES:
             if spec.stage != stage or spec.name not in ref.arrays:
                 continue
-            _check_entry(spec.name, ref, cand)
-            c = reorder(spec, cand.arrays[spec.name], perm)
-            checks.append(compare_quantity(spec, ref.arrays[spec.name], c))
+            if spec.part_of and not _given_terms(ref, cand, spec.part_of):
+                continue
+            if spec.name not in aligned:
+                given = _given_terms(ref, cand, spec.name)
+                detail = f"only {len(given)} of its terms given" if given else ""
+                checks.append(Check(stage, spec.name, math.nan, spec.rtol, detail))
+                continue
+            scale = ref.arrays[spec.part_of] if spec.part_of else None
+            c = compare_quantity(spec, ref.arrays[spec.name], aligned[spec.name], scale)
+            if spec.name not in cand.arrays:
+                c = Check(c.stage, c.quantity, c.error, c.tolerance,
+                          ("sum of your terms; " + c.detail).rstrip("; "))
+            checks.append(c)
     return checks
-
-
-def conditioning_note(checks: list[Check]) -> str:
-    """A hint when a stage after the assembly fails although the assembly agrees loosely."""
-    first = first_failing_stage(checks)
-    if first is None or STAGES.index(first) <= STAGES.index("assembly"):
-        return ""
-    worst = max((c.error for c in checks if c.stage == "assembly"), default=0.0)
-    if worst <= ASSEMBLY_ROUNDOFF:
-        return ""
-    return (f"note: the assembled matrices differ by up to {worst:.1e} of their norm (more than "
-            f"round-off, {ASSEMBLY_ROUNDOFF:.0e}); the modes, gains and responses amplify that "
-            f"~1e4-1e5 times, so look at the assembly first")
 
 
 def first_failing_stage(checks: list[Check]) -> str | None:
     """The first stage (in :data:`STAGES` order) with a disagreeing quantity, or None."""
     for stage in STAGES:
-        if any(not c.ok for c in checks if c.stage == stage):
+        if any(c.failed for c in checks if c.stage == stage):
             return stage
     return None
+
+
+def missing_required(checks: list[Check], required) -> list[str]:
+    """The required stages (or quantities) the candidate does not provide.
+
+    A stage counts as present when at least one of its quantities is provided; a quantity
+    named on its own must be provided.
+    """
+    out = []
+    for r in required:
+        if r in STAGES:
+            if not any(c.provided for c in checks if c.stage == r):
+                out.append(r)
+        elif not any(c.provided for c in checks if c.quantity == r):
+            out.append(r)
+    return out
+
+
+def summary_counts(checks: list[Check]) -> dict:
+    """``provided``, ``agreeing`` and ``not_provided`` counts of the checks."""
+    return {"provided": sum(c.provided for c in checks), "agreeing": sum(c.ok for c in checks),
+            "not_provided": sum(not c.provided for c in checks)}

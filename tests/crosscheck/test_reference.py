@@ -11,11 +11,12 @@ import json
 import numpy as np
 import pytest
 
+from bundle_tools import run_verify, write_candidate
 from crosscheck.cli import main
-from crosscheck.commands._common import write_atomic
 from crosscheck.commands.export_reference import export_reference
-from reference_bundle.files import DEFAULT_REFERENCE, bundle_files
-from reference_bundle.spec import SPECS
+from native_model.terms import ASSEMBLY_ONLY, TERM_NAMES
+from reference_bundle.files import DEFAULT_REFERENCE
+from reference_bundle.spec import SPECS, TERMS_OF
 
 #: Relative size of the perturbation that must be caught: far above the assembly tolerance
 #: (1e-9) and far below anything a reviewer would notice in a printed matrix.
@@ -33,29 +34,16 @@ def exported(tmp_path_factory, paper_cfg):
     return out, meta, arrays
 
 
-def write_candidate(path, meta, arrays):
-    """Write a candidate bundle (JSON + npz, with a fresh hash) at `path`."""
-    npz = path.with_suffix(".npz")
-    meta = dict(meta, arrays_file=npz.name)
-    meta.pop("arrays_sha256", None)
-    text, data = bundle_files(meta, arrays)
-    write_atomic(npz, data)
-    write_atomic(path, text)
-    return path
-
-
 def verify(candidate, reference, capsys):
     """Run ``flexlink verify``; return (exit code, stdout, stderr)."""
-    code = main(["verify", str(candidate), "--reference", str(reference)])
-    out = capsys.readouterr()
-    return code, out.out, out.err
+    return run_verify(candidate, reference, capsys)
 
 
 def test_bundle_verifies_against_itself(exported, capsys):
     path, _, _ = exported
     code, out, _ = verify(path, path, capsys)
     assert code == 0, out
-    assert "all quantities agree" in out
+    assert "all provided quantities agree" in out
 
 
 def test_current_code_reproduces_committed_bundle(exported, capsys):
@@ -73,9 +61,21 @@ def test_bundle_is_small_and_documented(exported):
     for name, entry in meta["quantities"].items():
         assert entry["unit"] and entry["description"], name
         assert list(arrays[name].shape) == entry["shape"], name
+    assert {t for terms in TERMS_OF.values() for t in terms} == {*TERM_NAMES, *ASSEMBLY_ONLY}
     assert arrays["assembly.K"].shape == (12, 30, 30)
     assert arrays["responses.controlled.coupler_mid"].shape == (361, 2)
     assert meta["settings"]["subintervals"] == 360
+
+
+@pytest.mark.parametrize("whole", sorted(TERMS_OF))
+def test_terms_sum_to_the_whole(exported, whole):
+    """The exported terms partition each split matrix: their sum is the matrix to round-off
+    (they are computed separately, through the element code and the assembly)."""
+    _, _, arrays = exported
+    total = sum(arrays[f"{whole}[{t}]"] for t in TERMS_OF[whole])
+    ax = SPECS[whole].scale_axes
+    err = np.max(np.abs(total - arrays[whole]), axis=ax) / np.max(np.abs(arrays[whole]), axis=ax)
+    assert np.max(err) < 1e-14          # measured <= 4.3e-16: summation order only
 
 
 def test_one_perturbed_stiffness_entry_fails_at_assembly(exported, tmp_path, capsys):
@@ -142,10 +142,15 @@ def _nan(meta, arrays):
     return meta, dict(arrays, **{"controller.v2": v2})
 
 
-def _missing_quantity(meta, arrays):
-    q = dict(meta["quantities"])
-    del q["controller.Fx"]
-    return dict(meta, quantities=q), arrays
+def _declared_not_stored(meta, arrays):
+    stored = {k: v for k, v in arrays.items() if k != "controller.Fx"}
+    return meta, stored, meta["quantities"]
+
+
+def _unknown_quantity(meta, arrays):
+    K = arrays["assembly.K"]
+    index = dict(meta["quantities"], **{"assembly.Kk": meta["quantities"]["assembly.K"]})
+    return meta, dict(arrays, **{"assembly.Kk": K}), index
 
 
 def _wrong_unit(meta, arrays):
@@ -164,7 +169,10 @@ MALFORMED = {
     "string for a number (settings)": (_string_in_settings,
                                        "field settings.crank_speed_rad_s: '41.7' is not of type 'number'"),
     "NaN": (_nan, "quantity controller.v2: contains NaN"),
-    "missing quantity": (_missing_quantity, "field quantities.controller.Fx: missing"),
+    "declared but not stored": (_declared_not_stored,
+                                "quantity controller.Fx: array missing from cand's npz archive"),
+    "unknown quantity": (_unknown_quantity,
+                         "field quantities.assembly.Kk: not a quantity of the format"),
     "wrong unit": (_wrong_unit, "field quantities.frozen_modes.frequencies_hz.unit: expected 'Hz'"),
 }
 
@@ -228,5 +236,5 @@ def test_json_report_and_conditioning_note(exported, tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert code == 1
     assert report["first_failing_stage"] == "complex_modes"
-    assert "look at the assembly first" in report["note"]
+    assert any("look at the assembly first" in d for d in report["diagnoses"])
     assert [c["quantity"] for c in report["checks"] if not c["ok"]] == ["complex_modes.eigenvalues"]
