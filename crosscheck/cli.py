@@ -20,14 +20,27 @@ import importlib  # noqa: E402
 import pkgutil  # noqa: E402
 import sys  # noqa: E402
 
-from native_model.errors import InputError, NumericalError  # noqa: E402
+from native_model.errors import InputError, NumericalError, ProblemTooLarge  # noqa: E402
 
 import crosscheck.commands as _commands  # noqa: E402
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (and exit 2, as argparse's do)."""
+
+    def error(self, message):
+        """Print ``PROG: error: MESSAGE`` on one line and exit with status 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _flags(parser: argparse.ArgumentParser) -> dict:
+    """Destination name -> long option string of each optional argument of `parser`."""
+    return {a.dest: max(a.option_strings, key=len) for a in parser._actions if a.option_strings}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser with every subcommand of :mod:`crosscheck.commands`."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexlink",
         description="Flexible four-bar linkage with piezo control: KED model, Exudyn cross-check.",
     )
@@ -37,7 +50,20 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"{_commands.__name__}.{info.name}")
         module.add_parser(sub)
+    for command in sub.choices.values():
+        command.set_defaults(_flags=_flags(command))
     return parser
+
+
+def input_error_message(exc: InputError, flags: dict) -> str:
+    """The one-line message of `exc`, naming the command-line flag that set the bad value."""
+    flag = flags.get(exc.parameter)
+    if flag is None:
+        return str(exc)
+    text = f"{flag}: {exc.reason}"
+    if isinstance(exc, ProblemTooLarge) and "memory_limit" in flags:
+        text += f" (raise it with {flags['memory_limit']} GB)"
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        print(f"flexlink {args.command}: error: {exc}", file=sys.stderr)
+        print(f"flexlink {args.command}: error: {input_error_message(exc, args._flags)}",
+              file=sys.stderr)
         return 2
     except NumericalError as exc:
         print(f"flexlink {args.command}: numerical failure: {exc}", file=sys.stderr)

@@ -32,7 +32,7 @@ def exudyn_simulate_outputs(cfg, args, progress):
     import exudyn_model as ex
 
     if args.path != "full":
-        raise InputError("--path: the Exudyn solver has no modal path; use --path full")
+        raise InputError("the Exudyn solver has no modal path; use full", "path")
     c = stiffness_damped(cfg)
     cycles = float(args.cycles or cfg.simulation.cycles)
     T = c.operation.period

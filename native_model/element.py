@@ -39,13 +39,26 @@ axial strain ``eps0``; ``K_geo`` is generated with the other constants and is us
 
 from __future__ import annotations
 
+import functools
+import importlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from native_model._generated import element_terms as _terms
+from native_model.errors import InputError
 
 POLINGS = ("reverse", "same")
+
+
+@functools.cache
+def _generated_terms():
+    """The generated module, imported on first use (so ``flexlink codegen`` can rebuild it)."""
+    try:
+        return importlib.import_module("native_model._generated.element_terms")
+    except (ImportError, SyntaxError) as exc:
+        raise InputError(f"generated element code native_model/_generated/element_terms.py is "
+                         f"missing or broken ({type(exc).__name__}); regenerate it with "
+                         f"`flexlink codegen`") from None
 
 
 @dataclass(frozen=True)
@@ -257,17 +270,17 @@ def element_constants_many(elements) -> list[ElementConstants]:
     segs = [s for it in items for s in it[1]]
     counts = [len(it[1]) for it in items]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    seg_out = _terms.segment_terms(np.repeat(Ls, counts),
+    seg_out = _generated_terms().segment_terms(np.repeat(Ls, counts),
                                    *_columns(segs, ("x1", "x2", "rhoA", "rhoI", "EA", "EI")))
     EA = _columns(segs, ("EA",))[0]
     seg_out = (*seg_out[:7], EA[:, None, None] * seg_out[7])  # K_G per unit N -> per unit strain
     M, G, K, P_x, P_y, P_cf, P_tan, K_geo = (np.add.reduceat(a, starts, axis=0) for a in seg_out)
     mass_cols = _columns([it[2] for it in items], ("m_left", "m_right", "I_left", "I_right"))
-    Mm, Mm_spin, Gm, Pxm, Pym, Pcfm, Ptanm = _terms.end_mass_terms(Ls, *mass_cols)
+    Mm, Mm_spin, Gm, Pxm, Pym, Pcfm, Ptanm = _generated_terms().end_mass_terms(Ls, *mass_cols)
     names = ("x1", "x2", "e31", "area", "thickness", "y_inner", "y_outer")
-    d_a, G_a = _piezo_rows(Ls, [it[3] for it in items], _terms.actuator_terms,
+    d_a, G_a = _piezo_rows(Ls, [it[3] for it in items], _generated_terms().actuator_terms,
                            names + ("permittivity",))
-    d_s, _ = _piezo_rows(Ls, [it[4] for it in items], _terms.sensor_terms,
+    d_s, _ = _piezo_rows(Ls, [it[4] for it in items], _generated_terms().sensor_terms,
                          ("x1", "x2", "patch_length", "e31", "thickness", "y_inner", "y_outer",
                           "permittivity"))
     return [

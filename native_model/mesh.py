@@ -110,9 +110,9 @@ def parse_mesh_spec(spec) -> str | int:
     try:
         n = int(spec)
     except (TypeError, ValueError):
-        raise InputError(f"--mesh: expected 'paper' or a positive integer, got {spec!r}") from None
+        raise InputError(f"expected 'paper' or a positive integer, got {spec!r}", "mesh") from None
     if n < 1:
-        raise InputError(f"--mesh: expected a positive number of elements per link, got {n}")
+        raise InputError(f"expected a positive number of elements per link, got {n}", "mesh")
     return n
 
 

@@ -4,9 +4,11 @@ The parameter file is TOML (``native_model/data/paper_fourbar.toml``, package da
 paper's example and the embedded default). Lengths in the file are in millimetres and say so
 in the key name; every object here exposes SI values (metres) through properties.
 
-Validation uses pydantic (frozen models, unknown keys forbidden). Every violation is
-raised as :class:`native_model.errors.InputError` with a one-line message naming the key
-and the reason, e.g. ``links.crank.length_mm: must be > 0 (got -1.0)``.
+Validation uses pydantic (frozen models, unknown keys forbidden, strict types: a boolean
+or a string is not a number, every float finite). Every violation is raised as
+:class:`native_model.errors.InputError` with a one-line message naming the key and the
+reason, e.g. ``links.crank.length_mm: must be > 0 (got -1.0)``; list items are located as
+``patches[0].poling``.
 
 Conventions (see DESIGN.md): links are directed crank O->A, coupler A->B, follower C->B;
 O is the origin, C lies on +X at the ground length; the crank angle is measured from +X,
@@ -15,6 +17,8 @@ counter-clockwise; patch stations are centre distances from the link's first nod
 
 from __future__ import annotations
 
+import json
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -30,7 +34,9 @@ MM = 1e-3
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False)
+    # strict: a boolean or a string is never read as a number (``A_kg = true`` is not 1 kg);
+    # integers are accepted for floats. Every float must be finite (TOML allows inf and nan).
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
 
 
 Positive = Field(gt=0)
@@ -214,7 +220,7 @@ class Config(_Frozen):
     links: Links
     materials: Materials
     joint_masses: JointMasses
-    patches: tuple[Patch, ...]
+    patches: tuple[Patch, ...] = Field(strict=False)  # a TOML array is a list; items stay strict
     operation: Operation
     model: Model
     control: Control
@@ -367,7 +373,7 @@ def check_patches(cfg: Config) -> None:
     """Raise ValueError if a patch sticks out of its link or overlaps another patch."""
     for i, p in enumerate(cfg.patches):
         lk = cfg.links[p.link]
-        where = f"patches[{i}] ({p.link} {p.kind})"
+        where = f"{field_location(('patches', i))} ({p.link} {p.kind})"
         if p.start < -1e-12 or p.end > lk.length + 1e-12:
             raise ValueError(
                 f"{where}: spans {p.start / MM:g}..{p.end / MM:g} mm, outside the link "
@@ -382,7 +388,8 @@ def check_patches(cfg: Config) -> None:
             q = cfg.patches[j]
             if p.link == q.link and p.start < q.end - 1e-12 and q.start < p.end - 1e-12:
                 raise ValueError(
-                    f"patches[{i}] and patches[{j}] overlap on the {p.link} "
+                    f"{field_location(('patches', i))} and {field_location(('patches', j))} "
+                    f"overlap on the {p.link} "
                     f"({p.start / MM:g}..{p.end / MM:g} mm and {q.start / MM:g}..{q.end / MM:g} mm)"
                 )
 
@@ -393,9 +400,40 @@ def default_config_path() -> Path:
     return Path(str(resources.files("native_model") / "data" / "paper_fourbar.toml"))
 
 
+def field_location(parts) -> str:
+    """A key path in the one form every error message uses: ``patches[0].poling``."""
+    out = ""
+    for part in parts:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def _toml_text(value) -> str:
+    """`value` as it would be written in the parameter file."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return repr(value)
+
+
+#: One-line reasons for pydantic's type errors (its own wording says "input should be").
+_TYPE_REASONS = {
+    "float_type": "expected a number",
+    "int_type": "expected an integer",
+    "bool_type": "expected true or false",
+    "string_type": "expected a string",
+    "finite_number": "must be a finite number",
+    "model_type": "expected a table",
+    "tuple_type": "expected an array",
+}
+
+
 def _format_error(err: ValidationError) -> str:
     e = err.errors()[0]
-    loc = ".".join(str(x) for x in e["loc"])
+    loc = field_location(e["loc"])
     msg = e["msg"]
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
@@ -404,9 +442,10 @@ def _format_error(err: ValidationError) -> str:
         return f"{loc}: unknown key"
     if kind == "missing":
         return f"{loc}: missing key"
+    msg = _TYPE_REASONS.get(kind, msg.lower())
     got = e.get("input")
-    tail = "" if isinstance(got, dict) or got is None or not loc else f" (got {got!r})"
-    return f"{loc}: {msg.lower()}{tail}" if loc else msg
+    tail = "" if isinstance(got, dict) or got is None or not loc else f" (got {_toml_text(got)})"
+    return f"{loc}: {msg}{tail}" if loc else msg
 
 
 def config_from_dict(data: dict) -> Config:

@@ -93,9 +93,9 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     cfg = model.cfg
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     if S < 4:
-        raise InputError(f"--subintervals: expected at least 4, got {S}")
+        raise InputError(f"expected at least 4, got {S}", "subintervals")
     if path not in ("full", "modal"):
-        raise InputError(f"--path: expected modal or full, got {path!r}")
+        raise InputError(f"expected modal or full, got {path!r}", "path")
     nr = cfg.control.retained_modes if retained is None else int(retained)
     if not 1 <= nr <= model.n_dof:
         raise InputError(f"retained modes must be within 1..{model.n_dof}, got {nr}")
@@ -183,7 +183,7 @@ def march(prop: CyclePropagators, cycles: int, limit: float | None = None,
     the retained modes of subinterval 0.
     """
     if cycles < 1:
-        raise InputError(f"--cycles: expected a positive integer, got {cycles}")
+        raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = prop.subintervals
     n = prop.Phi.shape[-1]
     na = prop.GD.shape[-1]

@@ -28,7 +28,7 @@ def static_response(cfg, crank_angle: float, actuator: str, volts: float, mesh="
     v = np.zeros(len(cfg.actuators))
     idx = [i for i, p in enumerate(cfg.actuators) if p.link == actuator]
     if not idx:
-        raise InputError(f"--actuator: the {actuator} has no actuator patch")
+        raise InputError(f"the {actuator} has no actuator patch", "actuator")
     v[idx] = volts
     q = static_displacement(model, crank_angle, v)
     d = point_displacement(model, q, "coupler", 0.5 * cfg.links.coupler.length, [crank_angle])[0]

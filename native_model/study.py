@@ -128,10 +128,10 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         ``progress(total_cycles)`` returns an object with ``update(n)`` and ``close()``.
     """
     if control not in ("off", "on", "both"):
-        raise InputError(f"--control: expected off, on or both, got {control!r}")
+        raise InputError(f"expected off, on or both, got {control!r}", "control")
     cycles = cfg.simulation.cycles if cycles is None else int(cycles)
     if cycles < 1:
-        raise InputError(f"--cycles: expected a positive integer, got {cycles}")
+        raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     model = build_model(cfg, mesh)
     names = [n for n, on in (("uncontrolled", control != "on"), ("controlled", control != "off")) if on]

@@ -27,8 +27,9 @@ def run(args) -> int:
     Returns
     -------
     int
-        0 up to date / written (or check skipped for another CasADi version, with a note on
-        stderr); 1 stale files (each named on stderr); 2 bad input (missing folder or manifest).
+        0 up to date / written (for another CasADi version only the recorded hashes are
+        checked, with a note on stderr); 1 stale, edited or missing files (each named on
+        stderr); 2 bad input (missing folder or manifest).
     """
     from native_model.symbolic import codegen  # CasADi only when the command runs
 
@@ -47,10 +48,9 @@ def run(args) -> int:
         return 2
     if note:
         print(f"flexlink codegen --check: {note}", file=sys.stderr)
-        return 0
     if stale:
         for name in stale:
             print(f"stale generated file: {target / name} (run `flexlink codegen`)", file=sys.stderr)
         return 1
-    print(f"generated code in {target} is up to date")
+    print(f"generated code in {target} " + ("matches its manifest" if note else "is up to date"))
     return 0

@@ -7,13 +7,13 @@ import numpy as np
 from native_model.kinematics import FourBar
 from native_model.parameters import LINK_NAMES
 
-from crosscheck.commands._common import add_config_option, angles_rad, config_of, print_json
+from crosscheck.commands._common import add_config_option, angles_rad, config_of, finite_float, print_json
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("kinematics", help="rigid-body kinematics at given crank angles")
     add_config_option(p)
-    p.add_argument("--angles", nargs="+", type=float, required=True, metavar="DEG",
+    p.add_argument("--angles", nargs="+", type=finite_float, required=True, metavar="DEG",
                    help="crank angles in degrees (from +X, counter-clockwise)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)

@@ -7,16 +7,18 @@ import numpy as np
 from native_model.errors import InputError
 from native_model.mesh import parse_mesh_spec
 
-from crosscheck.commands._common import add_config_option, angles_rad, config_of, print_json
+from crosscheck.commands._common import (
+    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float, print_json,
+)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("modes", help="natural frequencies (frozen) or complex modes at speed")
     add_config_option(p)
-    p.add_argument("--angles", nargs="+", type=float, required=True, metavar="DEG")
+    p.add_argument("--angles", nargs="+", type=finite_float, required=True, metavar="DEG")
     p.add_argument("--frozen", action="store_true",
                    help="crank locked, linkage at rest (the quantity both solvers compute)")
-    p.add_argument("--mesh", default="paper", help="'paper' or N elements per link (default paper)")
+    add_mesh_option(p)
     p.add_argument("--count", type=int, default=6, help="number of modes (default 6)")
     p.add_argument("--solver", choices=("native", "exudyn"), default="native")
     p.add_argument("--json", action="store_true")
@@ -26,12 +28,12 @@ def add_parser(sub) -> None:
 def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = "native") -> dict:
     """The JSON document of ``flexlink modes``."""
     if count < 1:
-        raise InputError(f"--count: expected a positive integer, got {count}")
+        raise InputError(f"expected a positive integer, got {count}", "count")
     mesh = parse_mesh_spec(mesh)
     t = angles_rad(angles_deg)
     if solver == "exudyn":
         if not frozen:
-            raise InputError("--solver exudyn computes frozen modes only: add --frozen")
+            raise InputError("exudyn computes frozen modes only: add --frozen", "solver")
         import exudyn_model
 
         res = exudyn_model.frozen_modes(cfg, t, mesh=mesh, count=count)
@@ -44,7 +46,7 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
 
     model = build_model(cfg, mesh)
     if count > model.n_dof:
-        raise InputError(f"--count: the model has only {model.n_dof} modes")
+        raise InputError(f"the model has only {model.n_dof} modes", "count")
     if frozen:
         res = frozen_modes(model, t, count)
         freqs = [r.frequencies_hz for r in res]
@@ -52,7 +54,7 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
     else:
         cm = complex_modes(assemble(model, t, cfg.operation.crank_speed), track=False)
         if np.any(cm.n_pairs < count):
-            raise InputError(f"--count: only {cm.n_pairs.min()} underdamped modes at some angle")
+            raise InputError(f"only {cm.n_pairs.min()} underdamped modes at some angle", "count")
         freqs = cm.frequencies_hz[:, 0:2 * count:2]
         zetas = cm.damping_ratios[:, 0:2 * count:2]
     return {"solver": "native", "dof": model.n_dof, "mesh": str(mesh), "frozen": frozen,
@@ -64,7 +66,7 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
 
 def run(args) -> int:
     cfg = config_of(args)
-    rep = modes_report(cfg, args.angles, args.frozen, args.mesh, args.count, args.solver)
+    rep = modes_report(cfg, args.angles, args.frozen, checked_mesh(args, cfg), args.count, args.solver)
     if args.json:
         print_json(rep)
         return 0

@@ -15,7 +15,9 @@ import numpy as np
 
 from native_model.errors import InputError
 
-from crosscheck.commands._common import add_config_option, config_of, print_json, to_jsonable, write_atomic
+from crosscheck.commands._common import (
+    add_config_option, add_mesh_option, checked_mesh, config_of, print_json, to_jsonable, write_atomic,
+)
 from crosscheck.progress import progress_factory
 
 
@@ -27,7 +29,7 @@ def add_parser(sub) -> None:
     p.add_argument("--subintervals", type=int, default=None, help="constant-matrix subintervals per cycle")
     p.add_argument("--path", choices=("modal", "full"), default="full",
                    help="full state (reference) or the paper's truncated modal path")
-    p.add_argument("--mesh", default="paper")
+    add_mesh_option(p)
     p.add_argument("--solver", choices=("native", "exudyn"), default="native")
     p.add_argument("--steps-per-cycle", type=int, default=2000, help="Exudyn time steps per cycle")
     p.add_argument("--out", default="results/simulate", metavar="DIR")
@@ -89,6 +91,7 @@ def run(args) -> int:
     cfg = config_of(args)
     if args.cycles is not None and args.cycles < 1:
         raise InputError(f"--cycles: expected a positive integer, got {args.cycles}")
+    args.mesh = checked_mesh(args, cfg, args.subintervals or cfg.simulation.subintervals)
     progress = None if args.json else progress_factory("cycles")
     if args.solver == "exudyn":
         from crosscheck.exudyn_outputs import exudyn_simulate_outputs

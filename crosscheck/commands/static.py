@@ -6,16 +6,18 @@ from native_model.errors import InputError
 from native_model.mesh import parse_mesh_spec
 from native_model.parameters import LINK_NAMES
 
-from crosscheck.commands._common import add_config_option, angles_rad, config_of, print_json
+from crosscheck.commands._common import (
+    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float, print_json,
+)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("static", help="static coupler-midpoint response to an actuator voltage")
     add_config_option(p)
-    p.add_argument("--angle", type=float, required=True, metavar="DEG")
+    p.add_argument("--angle", type=finite_float, required=True, metavar="DEG")
     p.add_argument("--actuator", choices=LINK_NAMES, required=True)
-    p.add_argument("--volts", type=float, required=True)
-    p.add_argument("--mesh", default="paper")
+    p.add_argument("--volts", type=finite_float, required=True)
+    add_mesh_option(p)
     p.add_argument("--solver", choices=("native", "exudyn"), default="native")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
@@ -26,8 +28,8 @@ def static_report(cfg, angle_deg, actuator, volts, mesh, solver="native") -> dic
     mesh = parse_mesh_spec(mesh)
     a = float(angles_rad([angle_deg])[0])
     if abs(volts) > cfg.control.actuator_limit_V:
-        raise InputError(f"--volts: {volts:g} V exceeds the actuator limit "
-                         f"+-{cfg.control.actuator_limit_V:g} V")
+        raise InputError(f"{volts:g} V exceeds the actuator limit "
+                         f"+-{cfg.control.actuator_limit_V:g} V", "volts")
     if solver == "exudyn":
         import exudyn_model
 
@@ -43,7 +45,7 @@ def static_report(cfg, angle_deg, actuator, volts, mesh, solver="native") -> dic
 
 def run(args) -> int:
     cfg = config_of(args)
-    rep = static_report(cfg, args.angle, args.actuator, args.volts, args.mesh, args.solver)
+    rep = static_report(cfg, args.angle, args.actuator, args.volts, checked_mesh(args, cfg), args.solver)
     if args.json:
         print_json(rep)
         return 0

@@ -182,8 +182,22 @@ def read_manifest(package_dir) -> dict:
     return data
 
 
+def recorded_mismatches(package_dir, manifest: dict) -> list[str]:
+    """Files of `package_dir` that are missing or differ from the hash the manifest records.
+
+    Needs no CasADi of the manifest's version: this check always runs.
+    """
+    package_dir = Path(package_dir)
+    bad = []
+    for name, digest in manifest["files"].items():
+        path = package_dir / name
+        if not path.is_file() or _sha256(path.read_bytes()) != digest:
+            bad.append(name)
+    return bad
+
+
 def check(package_dir=PACKAGE_DIR) -> tuple[list[str], str | None]:
-    """Regenerate into a temporary folder and byte-compare with `package_dir`.
+    """Check `package_dir` against its manifest's hashes, then against a fresh generation.
 
     Parameters
     ----------
@@ -193,10 +207,12 @@ def check(package_dir=PACKAGE_DIR) -> tuple[list[str], str | None]:
     Returns
     -------
     stale : list of str
-        Names of files that differ from a fresh generation (or are missing).
+        Names of files that are missing, differ from the hash recorded in the manifest, or
+        differ from a fresh generation.
     skipped_note : str or None
-        Set (and `stale` empty) when the installed CasADi version differs from the
-        manifest's: the generated code then cannot be reproduced byte for byte here.
+        Set when the installed CasADi version differs from the manifest's: the generated
+        code then cannot be reproduced byte for byte here, so only the regeneration is
+        skipped (the recorded hashes are still checked).
 
     Raises
     ------
@@ -205,16 +221,14 @@ def check(package_dir=PACKAGE_DIR) -> tuple[list[str], str | None]:
     """
     package_dir = Path(package_dir)
     manifest = read_manifest(package_dir)
+    stale = recorded_mismatches(package_dir, manifest)
     if manifest["casadi_version"] != ca.__version__:
-        return [], (f"skipped: generated with CasADi {manifest['casadi_version']}, "
-                    f"installed {ca.__version__}; byte comparison needs the same version")
-    stale = []
+        return stale, (f"regeneration skipped: generated with CasADi {manifest['casadi_version']}, "
+                       f"installed {ca.__version__}; byte comparison needs the same version "
+                       f"(recorded hashes checked)")
     with tempfile.TemporaryDirectory() as tmp:
         for fresh in generate(tmp):
             old = package_dir / fresh.name
-            if not old.is_file() or old.read_bytes() != fresh.read_bytes():
+            if (not old.is_file() or old.read_bytes() != fresh.read_bytes()) and fresh.name not in stale:
                 stale.append(fresh.name)
-    for name in manifest["files"]:
-        if not (package_dir / name).is_file() and name not in stale:
-            stale.append(name)
     return stale, None

@@ -11,6 +11,8 @@ import functools
 import hashlib
 import json
 import shutil
+import subprocess
+import sys
 
 import casadi as ca
 import numpy as np
@@ -143,14 +145,44 @@ def test_check_fails_naming_an_edited_file(package_copy, capsys):
     assert codegen.MODULE_NAME in err and codegen.INIT_NAME not in err
 
 
-def test_check_skips_with_a_note_for_another_casadi_version(package_copy, capsys):
+def _other_casadi(package_copy):
     path = package_copy / codegen.MANIFEST_NAME
     manifest = json.loads(path.read_text())
     manifest["casadi_version"] = "0.0.0"
     path.write_text(json.dumps(manifest))
-    (package_copy / codegen.MODULE_NAME).write_text("edited\n")
+
+
+def test_check_skips_only_regeneration_for_another_casadi_version(package_copy, capsys):
+    _other_casadi(package_copy)
     assert command.run(_args(dir=str(package_copy))) == 0
-    assert "skipped" in capsys.readouterr().err
+    assert "regeneration skipped" in capsys.readouterr().err
+
+
+def test_another_casadi_version_does_not_bypass_the_recorded_hashes(package_copy, capsys):
+    """Defect: a changed casadi_version used to skip the whole check (exit 0 on an edited file)."""
+    _other_casadi(package_copy)
+    (package_copy / codegen.MODULE_NAME).write_text("edited\n")
+    assert command.run(_args(dir=str(package_copy))) == 1
+    err = capsys.readouterr().err
+    assert f"stale generated file: {package_copy / codegen.MODULE_NAME}" in err
+
+
+def _flexlink_without_generated_module(*argv):
+    """``flexlink ARGV`` in a fresh interpreter where the generated module cannot be imported."""
+    code = ("import sys; sys.modules['native_model._generated.element_terms'] = None; "
+            "from crosscheck.cli import main; sys.exit(main(sys.argv[1:]))")
+    return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True)
+
+
+def test_deleted_generated_file_is_a_clear_error_and_can_be_regenerated(tmp_path):
+    """Defect: a deleted element_terms.py gave an ImportError traceback in every command."""
+    r = _flexlink_without_generated_module("modes", "--angles", "0")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "element_terms.py is missing" in r.stderr and "flexlink codegen" in r.stderr
+    r = _flexlink_without_generated_module("codegen", "--dir", str(tmp_path / "gen"))
+    assert r.returncode == 0, r.stderr
+    assert codegen.check(tmp_path / "gen") == ([], None)
 
 
 def test_check_reports_bad_input(tmp_path, capsys):
