@@ -2,8 +2,8 @@
 
 The Exudyn beams have stiffness-proportional damping only, so the run uses the
 ``stiffness`` damping model (stated in results.json). The controlled case runs the native
-controller designed on the native paper-mesh model (``crosscheck.scenarios``) inside
-Exudyn's Newton iterations. Steady metrics are those of the last simulated cycle; Exudyn
+controller designed on the native paper-mesh model (``crosscheck.scenarios``) as a
+periodic state-feedback law inside Exudyn's Newton iterations. Steady metrics are those of the last simulated cycle; Exudyn
 has no monodromy matrix, so ``floquet_max_abs`` is null.
 """
 
@@ -39,10 +39,11 @@ def exudyn_simulate_outputs(cfg, args, progress):
     mesh = "paper" if args.mesh in (None, "paper") else int(args.mesh)
     runs, results = {}, {"solver": "exudyn"}
     for name in [n for n, on in (("uncontrolled", args.control != "on"), ("controlled", args.control != "off")) if on]:
-        ctrl = None
+        law = None
         if name == "controlled":
-            _, _, _, ctrl = paper_mesh_controller(c, args.subintervals or c.simulation.subintervals)
-        r = ex.simulate(c, cycles=cycles, steps_per_cycle=args.steps_per_cycle, mesh=mesh, controller=ctrl,
+            _, Fx, v2 = paper_mesh_controller(c, args.subintervals or c.simulation.subintervals)
+            law = ex.PeriodicStateFeedback(Fx, v2, c.control.actuator_limit_V)
+        r = ex.simulate(c, cycles=cycles, steps_per_cycle=args.steps_per_cycle, mesh=mesh, feedback=law,
                         progress=progress is not None)
         runs[name] = r
         results[name] = _metrics(c, r, T, name == "controlled")

@@ -152,11 +152,11 @@ def _native_steady(cfg: Config, mesh, S: int) -> dict:
             "timing_s": {"precompute": t1 - t0, "steady_state": t2 - t1, "per_cycle": t3 - t2}}
 
 
-def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, controller=None) -> dict:
+def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, feedback=None) -> dict:
     import exudyn_model as ex
 
     t0 = time.perf_counter()
-    r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, controller=controller)
+    r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, feedback=feedback)
     wall = time.perf_counter() - t0
     T = cfg.operation.period
     keep = last_cycle(r.time, T)
@@ -216,22 +216,16 @@ def speed_sweep(cfg: Config, st: Settings, done: dict | None = None, progress=pr
 
 
 def paper_mesh_controller(cfg: Config, S: int):
-    """The native controller designed on the paper mesh, as gains and as a callback.
+    """The native controller designed on the paper mesh: ``(model, Fx, v2)``.
 
-    Returns ``(model, Fx, v2, controller)``; ``controller(t, crank_angle, q, qdot)`` takes the
-    elastic state at the paper-mesh DOF (native names and order) and returns the saturated
-    voltages of the gain set of the subinterval containing the crank angle.
+    ``Fx`` ``(S, n_a, 2 n_dof)`` are the gains on the physical state ``[q', q]`` at the
+    paper-mesh DOF (native names and order) and ``v2`` ``(S, n_a)`` the offsets, one set
+    per crank-angle subinterval; on the Exudyn plant they run as
+    ``exudyn_model.PeriodicStateFeedback(Fx, v2, cfg.control.actuator_limit_V)``.
     """
     model = build_model(cfg, "paper")
     ctrl = precompute(model, S, control=True, path="full").controller
-    Fx, v2 = ctrl.Fx, ctrl.v2
-    lim = cfg.control.actuator_limit_V
-
-    def controller(t, crank_angle, q, qdot):
-        k = int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
-        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
-
-    return model, Fx, v2, controller
+    return model, ctrl.Fx, ctrl.v2
 
 
 def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
@@ -240,7 +234,7 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     S = st.control_subintervals
     lim = c.control.actuator_limit_V
     progress("closed loop: native controller design and native plant")
-    design_model, Fx, v2, controller = paper_mesh_controller(c, S)
+    design_model, Fx, v2 = paper_mesh_controller(c, S)
     # the native plant on the same nodes as the Exudyn plant (paper nodes + patch ends); the
     # controller reads the paper-node DOF of its state
     plant = build_model(c, mesh_from_stations(exudyn_paper_stations(c), "paper+patch-ends"))
@@ -269,7 +263,9 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
                         "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
 
     progress(f"closed loop: Exudyn plant, {n} cycle(s) (feedback inside every Newton iteration)")
-    exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, controller)
+    import exudyn_model as ex
+
+    exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, ex.PeriodicStateFeedback(Fx, v2, lim))
     progress("closed loop: Exudyn plant, uncontrolled")
     exu_u = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle)
     rc, ru = exu_c["full"], exu_u["full"]

@@ -49,7 +49,7 @@ def test_static_sensor_voltages_vanish_in_both_models(cfg, link):
     q = static_displacement(model, ANGLE, v)
     native = assemble(model, [ANGLE], 0.0, damping="none").D_s[0] @ q
     m = em.build_linkage(cfg, MESH, ANGLE, locked=True, actuator_volts=v)
-    exu = m.sensor_voltages(em.solve_static(m), ANGLE)[0]
+    exu = em.sensor_voltages(m, em.solve_static(m), ANGLE)[0]
     scale = _own_patch_voltage(cfg, link, 100.0)
     assert scale > 0.5
     assert np.abs(native).max() <= 1e-8 * scale and np.abs(exu).max() <= 1e-8 * scale
@@ -70,9 +70,9 @@ def _modal_sensor_voltages(cfg_native, cfg_exudyn, count=4):
         mid_n = point_displacement(model, phi, "coupler", mid_s, [ANGLE])[0]
         eps = 1e-7 / np.abs(vec[:, k]).max()  # a linear-range perturbation of the Exudyn mode
         u = eps * vec[:, k]
-        mid_e = m.coupler_midpoint(u, ANGLE)[0]
+        mid_e = em.coupler_midpoint(m, u, ANGLE)[0]
         scale = mid_e @ mid_n / (mid_n @ mid_n)
-        out.append((Ds @ phi, m.sensor_voltages(u, ANGLE)[0] / scale))
+        out.append((Ds @ phi, em.sensor_voltages(m, u, ANGLE)[0] / scale))
     return out
 
 

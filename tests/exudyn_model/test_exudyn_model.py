@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import exudyn_model as em
-from exudyn_model.analysis import FeedbackLoop, integrate
 from exudyn_model.mesh import patch_index
-from exudyn_model.model import linear_matrices
+from exudyn_model.solve import integrate, linear_matrices
 from native_model.errors import InputError
 from native_model.parameters import beam_section, load_config, patch_section, with_overrides
 
@@ -76,7 +75,7 @@ def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
     V = 100.0
     m = em.build_cantilever(cfg, link, 8, actuator_volts=[V], dof_stations=[L])
     u = em.solve_static(m)
-    q, _ = m.native_state(u, np.zeros_like(u), 0.0, 0.0)
+    q, _ = em.native_state(m, u, np.zeros_like(u), 0.0, 0.0)
     M = em.actuator_moment_per_volt(cfg, act) * V
     EI = (beam_section(cfg, link) + patch_section(cfg, act)).EI
     rot = M * act.length / EI
@@ -108,7 +107,7 @@ def test_sensor_voltage_of_a_constant_curvature_arc(cfg):
     ym = y1 + 0.5 * sen.layer_thickness
     e31 = cfg.e31(cfg.materials.sensor)
     expected = -e31 * sen.layer_thickness * ym * kappa / cfg.sensor_permittivity()
-    assert m.sensor_voltages(u)[0, 0] == pytest.approx(expected, rel=1e-9)
+    assert em.sensor_voltages(m, u)[0, 0] == pytest.approx(expected, rel=1e-9)
 
 
 # --- the linkage -------------------------------------------------------------------------
@@ -131,7 +130,7 @@ def test_linkage_coordinate_and_constraint_counts(cfg):
     assert [len(b.nodes) for b in m.beams.values()] == [7, 9, 9]
     assert m.n_coordinates == 100
     assert m.n_constraints == 10
-    assert m.dof_names == em.native_dof_names(cfg)
+    assert list(m.dof_names) == em.native_dof_names(cfg)
 
 
 def test_frozen_frequencies_converge_with_mesh(cfg):
@@ -193,34 +192,30 @@ def test_feedforward_controller_voltages_are_applied(cfg_stiff):
     def ctrl(t, th, q, qd):
         return np.array([0.0, amp * np.sin(w * t), 0.0])
 
-    r = em.simulate(cfg_stiff, cycles=0.05, controller=ctrl, load_jacobian=0)
+    r = em.simulate(cfg_stiff, cycles=0.05, controller=ctrl)
     r0 = em.simulate(cfg_stiff, cycles=0.05)
     np.testing.assert_allclose(r.actuator_voltages[:, 1], amp * np.sin(w * r.time), atol=1e-9)
     assert np.abs(r.coupler_mid - r0.coupler_mid).max() > 1e-7
 
 
 # --- closed loop -----------------------------------------------------------------------
-def _free_decay(cfg, gain, load_jacobian, steps_per_period=100, periods=10):
+def _free_decay(cfg, gain, jacobian, steps_per_period=100, periods=10):
     """Coupler cantilever released from its first mode (tip 1 mm), collocated rate feedback
     ``V = -gain (dphi(x2)/dt - dphi(x1)/dt)`` of its own actuator's end slopes."""
     link = "coupler"
     act = cfg.patches_on(link, "actuator")[0]
     L = cfg.links[link].length
-    ref: list = []
-    loop = None
+    law = None
     if gain is not None:
-        loop = FeedbackLoop(ref, lambda t, th, q, qd: np.array([-gain * (qd[5] - qd[2])]), 1)
-    m = em.build_cantilever(cfg, link, 16, voltage_function=loop,
+        law = em.CallableFeedback(lambda t, th, q, qd: np.array([-gain * (qd[5] - qd[2])]), 1)
+    m = em.build_cantilever(cfg, link, 16, feedback=law, feedback_jacobian=jacobian,
                             dof_stations=[act.start, act.end, L])
-    ref.append(m)
-    if loop is not None and load_jacobian:
-        em.analysis._add_load_dependencies(m)
     f, v = em.eigen(m, 1)
     m.mbs.systemData.SetODE2Coordinates(v[:, 0] / np.abs(v[:, 0]).max() * 1e-3,
                                         exu.ConfigurationType.Initial)
     T = 1.0 / f[0]
-    t, U, Ut, V, _ = integrate(m, periods * T, T / steps_per_period, loop, load_jacobian)
-    q, _ = m.native_state(U, Ut, 0.0, 0.0)
+    t, U, Ut, V, _ = integrate(m, periods * T, T / steps_per_period)
+    q, _ = em.native_state(m, U, Ut, 0.0, 0.0)
     y = q[:, 7]  # tip Y
     peaks = [i for i in range(1, len(y) - 1) if y[i] > max(y[i - 1], 0.0) and y[i] >= y[i + 1]]
     amp = y[peaks]
@@ -228,10 +223,13 @@ def _free_decay(cfg, gain, load_jacobian, steps_per_period=100, periods=10):
     return zeta, V, m
 
 
-def _closed_loop_zeta(cfg, m, gain):
+def _closed_loop_zeta(cfg, gain):
     """Exact damping ratio of mode 1 of the linearised closed loop: complex eigenvalues of
     ``M q'' + D q' + K q = 0`` on the constraint null space, ``D = gain kM b b^T`` with ``b``
-    the linearised slope difference of the actuator's ends."""
+    the linearised slope difference of the actuator's ends; ``M, K`` of the plant of
+    :func:`_free_decay` at rest (without the loop, whose ``D`` is added here)."""
+    act = cfg.patches_on("coupler", "actuator")[0]
+    m = em.build_cantilever(cfg, "coupler", 16, dof_stations=[act.start, act.end, cfg.links.coupler.length])
     M, K, N = linear_matrices(m)
     pr, r = m.dof_probes, m.dof_probes.slope_ref
     rows = [r[j, 0] * pr.S[1, j] - r[j, 1] * pr.S[0, j] for j in range(2)]
@@ -248,30 +246,31 @@ def _closed_loop_zeta(cfg, m, gain):
 
 
 def test_closed_loop_rate_feedback_adds_the_predicted_damping(cfg):
-    """Scheme: voltages evaluated inside the loads' user functions at every Newton
-    iteration (implicit, no one-step delay) with the loads' numerical Jacobian w.r.t.
-    coordinates and velocities (``computeLoadsJacobian = 2``).
+    """Scheme: voltages evaluated in the actuator object's force function at every Newton
+    iteration (implicit, no one-step delay) with its Jacobian w.r.t. coordinates and
+    velocities (here a controller callable, differentiated by forward differences).
 
-    Measured (gain 1000 V s/rad, 100 steps per period, 10 periods): zeta 0.0000 open loop
+    Measured (gain 1000 V s/rad, 100 steps per period, 10 periods): zeta -0.00003 open loop
     (numerical damping of generalized-alpha is negligible at 100 steps/period),
-    0.01051 closed loop vs 0.01053 from the exact linear closed-loop eigenvalue; peak
-    voltage 8.4 V. Without the loads' Jacobian Newton fails at this gain (tested below).
+    0.010533 closed loop vs 0.010528 from the exact linear closed-loop eigenvalue (5e-4;
+    the log decrement of a 1 mm free decay at 100 steps/period); peak voltage 8.4 V.
+    Without the Jacobian Newton fails at this gain (tested below).
     """
-    zeta0, _, _ = _free_decay(cfg, None, 0)
-    zeta1, V, m = _free_decay(cfg, 1000.0, 2)
+    zeta0, _, _ = _free_decay(cfg, None, True)
+    zeta1, V, m = _free_decay(cfg, 1000.0, True)
     assert abs(zeta0) < 5e-4
     assert zeta1 > 0.008
-    assert zeta1 == pytest.approx(_closed_loop_zeta(cfg, m, 1000.0), rel=0.03)
+    assert zeta1 == pytest.approx(_closed_loop_zeta(cfg, 1000.0), rel=2e-3)
     assert np.all(np.isfinite(V)) and np.abs(V).max() < 20.0
 
 
-def test_closed_loop_without_load_jacobian_fails_loudly(cfg):
-    """The same loop without the loads' Jacobian: Newton does not converge (a fixed-point
+def test_closed_loop_without_feedback_jacobian_fails_loudly(cfg):
+    """The same loop without its Jacobian: Newton does not converge (a fixed-point
     iteration on the feedback) and the run raises NumericalError instead of carrying on."""
     from native_model.errors import NumericalError
 
     with pytest.raises(NumericalError):
-        _free_decay(cfg, 1000.0, 0, periods=2)
+        _free_decay(cfg, 1000.0, False, periods=2)
 
 
 def test_non_collocated_rate_feedback_is_physically_unstable(cfg):
@@ -288,7 +287,7 @@ def test_non_collocated_rate_feedback_is_physically_unstable(cfg):
     pr, r = m.dof_probes, m.dof_probes.slope_ref
     b_sense = (r[1, 0] * pr.S[1, 1] - r[1, 1] * pr.S[0, 1]) - (r[0, 0] * pr.S[1, 0] - r[0, 1] * pr.S[0, 0])
     act = cfg.patches_on(link, "actuator")[0]
-    j0 = m._patch_probe[patch_index(cfg, act)]
+    j0 = m.patch_probe_index[patch_index(cfg, act)]
     pp, ra = m.patch_probes, m.patch_probes.slope_ref
     rows = [ra[j, 0] * pp.S[1, j] - ra[j, 1] * pp.S[0, j] for j in (j0, j0 + 1)]  # actuator ends
     kM = em.actuator_moment_per_volt(cfg, act)
@@ -316,8 +315,7 @@ def test_bad_controller_output_raises(cfg_stiff):
     from native_model.errors import NumericalError
 
     with pytest.raises(NumericalError):
-        em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: np.zeros(2),
-                    load_jacobian=0)
+        em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: np.zeros(2))
 
 
 def test_exudyn_model_imports_only_shared_native_modules():

@@ -1,0 +1,307 @@
+"""Actuator voltages inside Exudyn's Newton iterations: feedback laws and their Exudyn object.
+
+A *feedback law* maps time, crank angle and the native physical state ``x = [qdot, q]``
+(the KED state in native DOF order, :class:`~exudyn_model.measure.NativeStateMap`) to the
+actuator voltages and gives their derivative ``dv/dx``:
+
+* :class:`PeriodicStateFeedback` — gains ``Fx_k`` and offsets ``v2_k`` held over the ``S``
+  equal crank-angle subintervals, ``v = clip(Fx_k x + v2_k, -limit, limit)``: the form of the
+  native ``precompute(gains=(Fx, v2))``. Zero gains with offsets are constant voltages.
+* :class:`CallableFeedback` — any ``controller(t, crank_angle, q, qdot)``; its derivative is
+  taken by forward differences.
+
+Scheme. The actuator couples are the generalized forces of one ``ObjectGenericODE2`` on the
+nodes the native DOF read and the patch-end nodes. Exudyn calls its force function at every
+residual evaluation of every Newton iteration with the current iterate, so the loop is closed
+*implicitly*, in the same step, with no one-step delay (feedback held over a step is an
+explicit, delayed loop that excites the kHz element modes even at small collocated gains).
+Its Jacobian function returns the exact derivative of those forces w.r.t. coordinates and
+velocities: the chain ``df/dv dv/dx dx/du`` plus the dependence of the couple's generalized
+force ``M (-y', x') / |r'|^2`` on the slope vector. Without it, Newton is a fixed-point
+iteration on the feedback and fails at useful gains (tested). The Jacobian is one matrix
+product per Newton update; a numerical load Jacobian instead re-evaluates the law once per
+perturbed coordinate and velocity (about 600 evaluations per update on the paper mesh).
+
+Caveat (physics, not numerics): feedback that is collocated on the native 30-DOF mesh (e.g.
+the rotation rates of the nodes enclosing a patch) is *not* collocated on the finer Exudyn
+mesh, and can be unstable there (spill-over into modes the native model lacks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import exudyn.itemInterface as eii
+import numpy as np
+
+from native_model.errors import InputError, NumericalError
+
+from exudyn_model.measure import NativeStateMap
+
+#: Forward-difference step of :class:`CallableFeedback`: ``h_i = EPS * max(|x_i|, FLOOR)``
+#: (Exudyn's own rule for numerical Jacobians: relative 1e-7, minimum coordinate size 0.01).
+FD_RELATIVE_STEP = 1e-7
+FD_MINIMUM_SIZE = 1e-2
+
+
+class FeedbackLaw(Protocol):
+    """Voltages from the native physical state, and their derivative."""
+
+    n_actuators: int
+
+    def voltages(self, t: float, crank_angle: float, x: np.ndarray) -> np.ndarray:
+        """``(n_actuators,)`` V at time `t`, crank angle (rad) and state ``x = [qdot, q]``."""
+
+    def jacobian(self, t: float, crank_angle: float, x: np.ndarray) -> np.ndarray:
+        """``dv/dx`` ``(n_actuators, 2 n_dof)``."""
+
+
+@dataclass(frozen=True)
+class PeriodicStateFeedback:
+    """Periodic, piecewise-constant state feedback on the native physical state.
+
+    ``v = clip(gains[k] @ [qdot, q] + offsets[k], -limit, limit)`` with ``k`` the crank-angle
+    subinterval, ``k = floor(S mod(theta, 2 pi) / (2 pi))`` (the gain set is held over its
+    subinterval, as in the native closed loop).
+
+    Parameters
+    ----------
+    gains : array_like
+        ``(S, n_actuators, 2 n_dof)`` gains ``Fx_k`` on ``[qdot, q]`` in native DOF order,
+        V s/m (rates) and V/m (displacements; rad for rotations).
+    offsets : array_like
+        ``(S, n_actuators)`` offsets ``v2_k``, V.
+    limit : float or None
+        Actuator voltage limit (V); None for no clipping.
+    """
+
+    gains: np.ndarray
+    offsets: np.ndarray
+    limit: float | None = None
+
+    def __post_init__(self):
+        g = np.asarray(self.gains, float)
+        o = np.asarray(self.offsets, float)
+        if g.ndim != 3 or o.shape != g.shape[:2] or g.shape[0] < 1:
+            raise InputError(f"feedback gains (S, n_actuators, 2 n_dof) and offsets (S, n_actuators) "
+                             f"do not fit: {g.shape} and {o.shape}")
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(o))):
+            raise InputError("feedback gains and offsets must be finite")
+        if self.limit is not None and not self.limit > 0:
+            raise InputError(f"feedback limit: must be positive or None (got {self.limit})")
+        object.__setattr__(self, "gains", g)
+        object.__setattr__(self, "offsets", o)
+
+    @property
+    def n_actuators(self) -> int:
+        """Number of actuator voltages."""
+        return self.gains.shape[1]
+
+    @property
+    def n_state(self) -> int:
+        """Length ``2 n_dof`` of the state the gains act on."""
+        return self.gains.shape[2]
+
+    def subinterval(self, crank_angle: float) -> int:
+        """Index of the gain set held at `crank_angle` (rad)."""
+        S = self.gains.shape[0]
+        return int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
+
+    def _raw(self, crank_angle, x):
+        k = self.subinterval(crank_angle)
+        return k, self.gains[k] @ x + self.offsets[k]
+
+    def voltages(self, t, crank_angle, x):
+        """Clipped voltages, V."""
+        _k, v = self._raw(crank_angle, x)
+        return v if self.limit is None else np.clip(v, -self.limit, self.limit)
+
+    def jacobian(self, t, crank_angle, x):
+        """The gain set, with the rows of saturated actuators zero."""
+        k, v = self._raw(crank_angle, x)
+        if self.limit is None:
+            return self.gains[k]
+        return self.gains[k] * (np.abs(v) < self.limit)[:, None]
+
+
+@dataclass(frozen=True)
+class CallableFeedback:
+    """A controller callable ``controller(t, crank_angle, q, qdot) -> (n_actuators,)`` V.
+
+    It is called several times per step and must depend only on its arguments; its
+    derivative is taken by forward differences (``2 n_dof`` extra calls per Jacobian).
+    """
+
+    controller: Callable
+    n_actuators: int
+
+    def voltages(self, t, crank_angle, x):
+        """The controller's voltages, V."""
+        n = x.size // 2
+        return np.asarray(self.controller(t, crank_angle, x[n:], x[:n]), float).reshape(-1)
+
+    def jacobian(self, t, crank_angle, x):
+        """Forward differences of :meth:`voltages` w.r.t. ``x``."""
+        v0 = self.voltages(t, crank_angle, x)
+        h = FD_RELATIVE_STEP * np.maximum(np.abs(x), FD_MINIMUM_SIZE)
+        J = np.empty((v0.size, x.size))
+        for i in range(x.size):
+            xp = x.copy()
+            xp[i] += h[i]
+            J[:, i] = (self.voltages(t, crank_angle, xp) - v0) / h[i]
+        return J
+
+
+@dataclass(frozen=True)
+class ActuatorCouples:
+    """Where the actuator couples act: the slope coordinates of every patch end.
+
+    Per end ``e``: actuator ``actuator[e]``, sign (-1 first end, +1 second end), couple per
+    volt ``moment_per_volt[e]`` (N m/V), the object-local indices ``ix[e], iy[e]`` of the
+    end node's slope coordinates and their reference values ``ref_x[e], ref_y[e]``.
+    """
+
+    actuator: np.ndarray
+    sign: np.ndarray
+    moment_per_volt: np.ndarray
+    ix: np.ndarray
+    iy: np.ndarray
+    ref_x: np.ndarray
+    ref_y: np.ndarray
+
+    def _slopes(self, q):
+        sx, sy = self.ref_x + q[self.ix], self.ref_y + q[self.iy]
+        return sx, sy, sx * sx + sy * sy
+
+    def force(self, q, v):
+        """Generalized forces ``(k,)`` of voltages `v` at object coordinates `q` ``(k,)``.
+
+        A couple ``tau`` on the slope angle ``atan2(y', x')`` of a node is the generalized
+        force ``tau (-y', x') / (x'^2 + y'^2)`` on its slope coordinates (summed where two
+        patch ends share a node).
+        """
+        sx, sy, r2 = self._slopes(q)
+        tau = self.sign * self.moment_per_volt * v[self.actuator]
+        return (np.bincount(self.ix, -tau * sy / r2, minlength=q.size)
+                + np.bincount(self.iy, tau * sx / r2, minlength=q.size))
+
+    def derivatives(self, q, v):
+        """``df/dv`` ``(k, n_a)`` and ``df/dq`` ``(k, k)`` of :meth:`force`."""
+        k = q.size
+        sx, sy, r2 = self._slopes(q)
+        per_volt = self.sign * self.moment_per_volt
+        tau = per_volt * v[self.actuator]
+        dfdv = np.zeros((k, v.size))
+        np.add.at(dfdv, (self.ix, self.actuator), -per_volt * sy / r2)
+        np.add.at(dfdv, (self.iy, self.actuator), per_volt * sx / r2)
+        dfdq = np.zeros((k, k))
+        r4 = r2 * r2
+        np.add.at(dfdq, (self.ix, self.ix), 2 * tau * sx * sy / r4)
+        np.add.at(dfdq, (self.ix, self.iy), tau * (2 * sy * sy / r4 - 1 / r2))
+        np.add.at(dfdq, (self.iy, self.ix), tau * (1 / r2 - 2 * sx * sx / r4))
+        np.add.at(dfdq, (self.iy, self.iy), -2 * tau * sx * sy / r4)
+        return dfdv, dfdq
+
+
+class FeedbackLoop:
+    """A feedback law evaluated in the force and Jacobian functions of an Exudyn object.
+
+    Created by the builders (``feedback=`` of :func:`~exudyn_model.build.build_linkage`
+    and :func:`~exudyn_model.build.build_cantilever`). It records the number of law
+    evaluations (``calls``) and the first error of the law (``error``, re-raised by
+    :func:`~exudyn_model.solve.integrate` after Exudyn has stopped).
+
+    Parameters
+    ----------
+    law : FeedbackLaw
+        The voltages.
+    state_map : NativeStateMap
+        The model's native-state map.
+    drive : callable
+        ``drive(t) -> (crank angle, crank speed)``.
+    cols : numpy.ndarray
+        Global ODE2 indices of the object's coordinates (increasing).
+    couples : ActuatorCouples
+        Where the voltages act.
+    jacobian : bool
+        False: the object reports no Jacobian (Newton then iterates on the feedback as a
+        fixed point; kept to show why the Jacobian is needed).
+    """
+
+    def __init__(self, law, state_map: NativeStateMap, drive, cols, couples: ActuatorCouples,
+                 jacobian: bool = True):
+        self.law = law
+        self.map = state_map
+        self.drive = drive
+        self.cols = np.asarray(cols, int)
+        self.sel = np.searchsorted(self.cols, state_map.cols)
+        self.couples = couples
+        self.use_jacobian = bool(jacobian)
+        self.n = law.n_actuators
+        self.calls = 0
+        self.error: Exception | None = None
+        self._offsets_time = None
+        self._offsets = None
+
+    def _state(self, t, q, qt):
+        th, om = self.drive(t)
+        if self._offsets_time != t:   # Newton iterates many times at one t
+            self._offsets = self.map.rigid_offsets([th], [om])
+            self._offsets_time = t
+        dq, dqt = self.map.state(q[self.sel], qt[self.sel], th, om, self._offsets)
+        return th, np.concatenate([dqt[0], dq[0]])
+
+    def _voltages(self, t, th, x):
+        self.calls += 1
+        try:
+            v = np.asarray(self.law.voltages(t, th, x), float).reshape(-1)
+        except Exception as exc:  # re-raised by integrate() after Exudyn has stopped
+            self.error = self.error or exc
+            return np.zeros(self.n)
+        if v.shape != (self.n,) or not np.all(np.isfinite(v)):
+            self.error = self.error or NumericalError(
+                f"controller returned {v!r} at t = {t:g} s (need {self.n} finite voltages)")
+            return np.zeros(self.n)
+        return v
+
+    def force(self, mbs, t, item, q, qt):
+        """Exudyn force user function: the actuator couples' generalized forces."""
+        q, qt = np.asarray(q), np.asarray(qt)
+        th, x = self._state(t, q, qt)
+        return self.couples.force(q, self._voltages(t, th, x))
+
+    def jacobian(self, mbs, t, item, q, qt, f_ode2, f_ode2_t):
+        """Exudyn Jacobian user function: ``-(f_ode2 df/dq + f_ode2_t df/dq_t)``."""
+        q, qt = np.asarray(q), np.asarray(qt)
+        k = q.size
+        if not self.use_jacobian:
+            return np.zeros((k, k))
+        th, x = self._state(t, q, qt)
+        v = self._voltages(t, th, x)
+        dfdv, dfdq = self.couples.derivatives(q, v)
+        try:
+            dvdx = np.asarray(self.law.jacobian(t, th, x), float)
+        except Exception as exc:
+            self.error = self.error or exc
+            return np.zeros((k, k))
+        dx_du, dx_dut = self.map.jacobian(q[self.sel], qt[self.sel])
+        Jq, Jqt = dfdq, np.zeros((k, k))
+        B = dfdv @ dvdx
+        Jq[:, self.sel] += B @ dx_du
+        Jqt[:, self.sel] += B @ dx_dut
+        return -(f_ode2 * Jq + f_ode2_t * Jqt)
+
+    def voltages_at(self, t, U, Ut) -> np.ndarray:
+        """The law's voltages at global ODE2 coordinates ``U, Ut`` (a converged state)."""
+        q, qt = np.asarray(U)[self.cols], np.asarray(Ut)[self.cols]
+        th, x = self._state(t, q, qt)
+        return self._voltages(t, th, x)
+
+
+def add_feedback_object(mbs, nodes, loop: FeedbackLoop) -> int:
+    """Add the ``ObjectGenericODE2`` carrying `loop` on `nodes` (4 coordinates each)."""
+    k = 4 * len(nodes)
+    return mbs.AddObject(eii.ObjectGenericODE2(
+        nodeNumbers=[int(n) for n in nodes], massMatrix=np.zeros((k, k)),
+        forceUserFunction=loop.force, jacobianUserFunction=loop.jacobian))

@@ -1,0 +1,150 @@
+"""The feedback inside Exudyn's Newton iterations: laws, their Jacobian, the closed loop.
+
+Every test that runs Exudyn is marked ``exudyn``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import exudyn_model as em
+from crosscheck.scenarios import paper_mesh_controller, stiffness_damped
+from exudyn_model.measure import native_state
+from native_model.errors import InputError
+from native_model.kinematics import FourBar
+from native_model.parameters import load_config
+
+pytestmark = pytest.mark.exudyn
+
+#: Cycles of the short closed-loop runs (100 steps at T/2000: the controller saturates at
+#: 500 V within them, measured, so clipping and its Jacobian are exercised).
+SHORT = 0.05
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return stiffness_damped(load_config())
+
+
+@pytest.fixture(scope="module")
+def native_gains(cfg):
+    _, Fx, v2 = paper_mesh_controller(cfg, 360)
+    return Fx, v2
+
+
+def test_periodic_law_holds_its_gain_set_and_clips():
+    """Subinterval k = floor(S theta / 2 pi) of the wrapped angle; saturated voltages are
+    clipped and their Jacobian rows vanish."""
+    S, na, n = 4, 2, 3
+    gains = np.arange(S * na * n, dtype=float).reshape(S, na, n)
+    offsets = np.array([[0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.0, 0.0]])
+    law = em.PeriodicStateFeedback(gains, offsets, limit=10.0)
+    assert [law.subinterval(a) for a in (0.0, 1.6, np.pi, 2 * np.pi + 0.1, -0.1)] == [0, 1, 2, 0, 3]
+    x = np.array([0.1, 0.0, 0.0])
+    v = law.voltages(0.0, 1.6, x)                     # gains[1] @ x + offsets[1]
+    np.testing.assert_allclose(v, [0.6 + 1.0, 0.9 - 1.0], rtol=1e-14)
+    big = np.array([100.0, 0.0, 0.0])
+    np.testing.assert_array_equal(law.voltages(0.0, 1.6, big), [10.0, 10.0])
+    np.testing.assert_array_equal(law.jacobian(0.0, 1.6, big), 0.0)
+    np.testing.assert_array_equal(law.jacobian(0.0, 1.6, x), gains[1])
+    with pytest.raises(InputError):
+        em.PeriodicStateFeedback(gains, offsets[:, :1])
+    with pytest.raises(InputError):
+        em.PeriodicStateFeedback(gains, offsets, limit=0.0)
+
+
+def test_rigid_motion_matches_the_four_bar_kinematics(cfg):
+    """The one rigid-motion path against the kinematics module's point motion (the rigid
+    four-bar's closed form) at random angles and speeds: equal to round-off."""
+    fb = FourBar.from_config(cfg)
+    m = em.build_linkage(cfg, "paper", 0.0, locked=True)
+    pts = [("crank", 0.03), ("coupler", 0.1), ("follower", 0.2), ("coupler", 0.0)]
+    th = np.random.default_rng(1).uniform(0, 2 * np.pi, 5)
+    om = np.full(5, 41.7)
+    pos, vel, ang, rate = m.rigid(pts).at(th, om)
+    for j, (link, s) in enumerate(pts):
+        pm = fb.point(link, s, th, 41.7)
+        lm = fb.links(th, 41.7)[link]
+        np.testing.assert_allclose(pos[:, j], pm.position, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(vel[:, j], pm.velocity, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(ang[:, j], lm.angle, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rate[:, j], lm.omega, rtol=0, atol=1e-13)
+
+
+def test_feedback_jacobian_equals_finite_differences(cfg, native_gains):
+    """The object's analytic Jacobian (law gains, native-state map, couple geometry) against
+    central differences of its force function at a random deformed, moving state with the
+    controller unsaturated (limit None). Central differences with step 1e-7 of a smooth map
+    agree to ~1e-8 relative (measured 1.5e-9 for d/dq, 1.0e-8 for d/dq_t); a wrong sign or a
+    missing term is of order 1 (the couple's slope-vector dependence alone is the largest
+    entry of d/dq at this state, measured)."""
+    Fx, v2 = native_gains
+    m = em.build_linkage(cfg, "paper", 0.3, feedback=em.PeriodicStateFeedback(Fx, v2))
+    loop = m.feedback
+    rng = np.random.default_rng(2)
+    k = loop.cols.size
+    q = 1e-3 * rng.normal(size=k)
+    qt = 1e-1 * rng.normal(size=k)
+    t = 0.01
+    J = loop.jacobian(m.mbs, t, 0, q, qt, 1.0, 0.0)
+    Jt = loop.jacobian(m.mbs, t, 0, q, qt, 0.0, 1.0)
+    h = 1e-7
+    num, num_t = np.empty((k, k)), np.empty((k, k))
+    for i in range(k):
+        e = np.zeros(k)
+        e[i] = h
+        num[:, i] = -(loop.force(m.mbs, t, 0, q + e, qt) - loop.force(m.mbs, t, 0, q - e, qt)) / (2 * h)
+        num_t[:, i] = -(loop.force(m.mbs, t, 0, q, qt + e) - loop.force(m.mbs, t, 0, q, qt - e)) / (2 * h)
+    for a, b in ((J, num), (Jt, num_t)):
+        assert np.abs(a - b).max() <= 1e-6 * np.abs(b).max()
+    assert np.abs(J).max() > 0 and np.abs(Jt).max() > 0
+
+
+def test_zero_gains_run_equals_the_open_loop_run(cfg, native_gains):
+    """``Fx = 0, v2 = 0``: no couple acts and the Jacobian adds nothing, so the run is the
+    open-loop one to round-off (measured 0)."""
+    Fx, v2 = native_gains
+    r0 = em.simulate(cfg, cycles=SHORT)
+    r = em.simulate_closed_loop(cfg, np.zeros_like(Fx), np.zeros_like(v2), limit=500.0, cycles=SHORT)
+    np.testing.assert_allclose(r.coupler_mid, r0.coupler_mid, rtol=0, atol=1e-12 * np.abs(r0.coupler_mid).max())
+    assert np.abs(r.actuator_voltages).max() == 0.0
+
+
+def test_native_gains_reproduce_the_controller_callback(cfg, native_gains):
+    """The native controller as gains (exact Jacobian) and as a callback evaluated in every
+    Newton iteration (Jacobian by differences): the same implicit loop, solved to the
+    Newton tolerance 1e-6 (relative); measured agreement 1e-12 (coupler midpoint and
+    voltages). Half the gains change the response by far more (measured 4e-2), so the
+    check can fail."""
+    Fx, v2 = native_gains
+    lim = cfg.control.actuator_limit_V
+    r = em.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=SHORT)
+    assert np.abs(r.actuator_voltages).max() == pytest.approx(lim)     # saturates
+
+    def callback(t, theta, q, qdot):
+        k = int(np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * Fx.shape[0])) % Fx.shape[0]
+        return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
+
+    rc = em.simulate(cfg, cycles=SHORT, controller=callback)
+    scale = np.abs(r.coupler_mid).max()
+    assert np.abs(rc.coupler_mid - r.coupler_mid).max() <= 1e-6 * scale
+    assert np.abs(rc.actuator_voltages - r.actuator_voltages).max() <= 1e-6 * lim
+    r_half = em.simulate_closed_loop(cfg, 0.5 * Fx, 0.5 * v2, limit=lim, cycles=SHORT)
+    assert np.abs(r_half.coupler_mid - r.coupler_mid).max() > 1e-3 * scale
+    # the recorded voltages are the law at the recorded states
+    law = em.PeriodicStateFeedback(Fx, v2, lim)
+    x = np.concatenate([r.qdot[-1], r.q[-1]])
+    np.testing.assert_allclose(law.voltages(0.0, r.crank_angle[-1], x), r.actuator_voltages[-1], atol=1e-9)
+
+
+def test_native_state_map_is_the_one_post_processing_uses(cfg):
+    """The loop's state at a converged step equals the post-processed native state."""
+    m = em.build_linkage(cfg, "paper", 0.0)
+    U = 1e-4 * np.random.default_rng(3).normal(size=(2, m.n_coordinates))
+    q, qd = native_state(m, U, U, [0.1, 0.2], [40.0, 40.0])
+    mp = m.dof_map
+    for i in range(2):
+        qi, qdi = mp.state(U[i, mp.cols], U[i, mp.cols], 0.1 * (i + 1), 40.0)
+        np.testing.assert_array_equal(qi[0], q[i])
+        np.testing.assert_array_equal(qdi[0], qd[i])
