@@ -8,8 +8,8 @@
   ("element.Kbar differs by exactly the sensor-stiffening term: your model omits eq. (4c)").
 * :func:`sign_flip_diagnoses`: a quantity that agrees once one actuator's (or sensor's)
   channel is negated.
-* :func:`permutation_diagnosis`: assembled matrices that agree after a reordering of the DOF
-  that ``mesh.dof_names`` did not state.
+* :func:`permutation_diagnosis`: assembled (element) matrices that agree after a reordering
+  of the DOF that ``mesh.dof_names`` (the stated local order) does not state.
 * :func:`solver_diagnosis`: eigenvalues off by more than the assembly's difference can
   explain (the eigen-solver or its balancing), or by about that much (the assembly).
 * :func:`normalisation_diagnosis`: gains off while the eigenvalues agree (the eigenvector
@@ -144,30 +144,49 @@ def _row_signatures(a: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.sort(a, axis=2), 0, 1).reshape(a.shape[1], -1)
 
 
-def permutation_diagnosis(ref: Bundle, aligned: dict, checks: list[Check]) -> list[str]:
-    """Name an unstated DOF reordering when it makes the failing assembled matrices agree."""
-    failing = [c.quantity for c in checks if c.failed and c.quantity in ("assembly.M",
-                                                                         "assembly.K", "assembly.C")]
-    if not failing:
-        return []
-    q = failing[0]
-    r, c = ref.arrays[q], aligned[q]
+def _unstated_order(ref: Bundle, aligned: dict, failing: list) -> np.ndarray | None:
+    """A reordering ``p`` (reference DOF i = candidate row p[i]) of the square DOF axes 1, 2
+    that makes every one of the `failing` quantities agree, or None."""
+    r, c = ref.arrays[failing[0]], aligned[failing[0]]
     sr, sc = _row_signatures(r), _row_signatures(c)
     cost = np.abs(sr[:, None, :] - sc[None, :, :]).max(axis=2)
-    _, p = linear_sum_assignment(cost)                     # reference DOF i = candidate row p[i]
+    _, p = linear_sum_assignment(cost)
     if np.all(p == np.arange(len(p))):
-        return []
+        return None
     for name in failing:
         moved = np.take(np.take(aligned[name], p, axis=1), p, axis=2)
         if not compare_quantity(SPECS[name], ref.arrays[name], moved).ok:
-            return []
-    names = ref.meta["mesh"]["dof_names"]
-    wrong = [i for i in range(len(p)) if p[i] != i]
-    examples = "; ".join(f"the row you name {names[p[i]]} holds {names[i]}" for i in wrong[:2])
-    more = f" (and {len(wrong) - 2} more)" if len(wrong) > 2 else ""
-    return [f"{_join(failing)} agree after reordering {len(wrong)} DOF that mesh.dof_names "
-            f"does not state: {examples}{more}; list your DOF in mesh.dof_names in the order "
-            f"of your arrays"]
+            return None
+    return p
+
+
+#: The square matrices searched for an unstated DOF order, per stage: the quantities, where
+#: the candidate's order is stated, and what to do about it.
+_ORDERED = (
+    (("assembly.M", "assembly.C", "assembly.K"), "mesh.dof_names",
+     "list your DOF in mesh.dof_names in the order of your arrays"),
+    (("element.Mbar", "element.Cbar", "element.Kbar"), "settings.element_state.local_dof_order",
+     "write the element matrices in that local order"),
+)
+
+
+def permutation_diagnosis(ref: Bundle, aligned: dict, checks: list[Check]) -> list[str]:
+    """Name an unstated DOF reordering when it makes the failing square matrices agree
+    (global DOF at the assembly, local DOF at the element stage)."""
+    lines = []
+    for quantities, where, advice in _ORDERED:
+        failing = [c.quantity for c in checks if c.failed and c.quantity in quantities]
+        p = _unstated_order(ref, aligned, failing) if failing else None
+        if p is None:
+            continue
+        names = (ref.meta["mesh"]["dof_names"] if where == "mesh.dof_names"
+                 else ref.meta["settings"]["element_state"]["local_dof_order"])
+        wrong = [i for i in range(len(p)) if p[i] != i]
+        examples = "; ".join(f"the row you name {names[p[i]]} holds {names[i]}" for i in wrong[:2])
+        more = f" (and {len(wrong) - 2} more)" if len(wrong) > 2 else ""
+        lines.append(f"{_join(failing)} agree after reordering {len(wrong)} DOF that {where} "
+                     f"does not state: {examples}{more}; {advice}")
+    return lines
 
 
 def _worst(checks: list[Check], stage: str) -> float | None:

@@ -193,6 +193,25 @@ def test_unstated_dof_permutation_is_named(reference, tmp_path, capsys):
                     "DOF in mesh.dof_names in the order of your arrays"], out
 
 
+def test_element_matrices_in_another_local_order_are_named(reference, tmp_path, capsys):
+    """A code whose element DOF are ordered (u1, u2, v1, phi1, v2, phi2)."""
+    path, meta, arrays = reference
+    local = [0, 3, 1, 2, 4, 5]                     # candidate position i holds local DOF local[i]
+    given = dict(sums_only(arrays))
+    for name in ("element.Mbar", "element.Cbar", "element.Kbar"):
+        given[name] = arrays[name][:, local][:, :, local]
+    given["element.Pbar"] = arrays["element.Pbar"][:, local]
+    for name in ("element.d_a", "element.d_s"):
+        given[name] = arrays[name][:, :, local]
+    code, out, _ = run_verify(write_candidate(tmp_path / "c.json", meta, given), path, capsys)
+    assert code == 1
+    line = [d for d in diagnosis_lines(out) if "reordering" in d]
+    assert line == ["element.Mbar, element.Cbar and element.Kbar agree after reordering 3 DOF "
+                    "that settings.element_state.local_dof_order does not state: the row you "
+                    "name phi1 holds v1; the row you name u2 holds phi1 (and 1 more); write "
+                    "the element matrices in that local order"], out
+
+
 def test_independent_candidate_passes_where_the_physics_is_equal(paper_cfg, reference, tmp_path,
                                                                  capsys):
     """Joint masses global, its own DOF order and solver, element stage as terms without the
