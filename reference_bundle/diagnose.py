@@ -198,7 +198,11 @@ def solver_diagnosis(checks: list[Check]) -> list[str]:
     """Eigenvalues off by more than the assembly's difference explains (the solver) or by
     about that much (the assembly); later stages off on an assembly above round-off."""
     asm = _worst(checks, "assembly")
-    if asm is None or any(c.failed for c in checks if c.stage == "assembly"):
+    eig_bad = [c.stage for c in checks if c.failed and c.stage in ("frozen_modes", "complex_modes")]
+    if asm is None:
+        return [f"{eig_bad[0]} is off and the assembly stage is not provided: give it too, so "
+                f"that a model difference can be told from a solver one"] if eig_bad else []
+    if any(c.failed for c in checks if c.stage == "assembly"):
         return []
     lines = []
     for stage, how in (("frozen_modes", "a symmetric-definite solver (eigh(K, M))"),

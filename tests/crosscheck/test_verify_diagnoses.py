@@ -143,6 +143,12 @@ def test_eigenvalues_from_unbalanced_qz_blame_the_solver(reference, tmp_path, ca
     assert status_of(out)["complex_modes.eigenvalues"] == "FAIL"
     assert any(d.startswith("complex_modes is off by") and "the eigen-solver is the cause" in d
                for d in diagnosis_lines(out)), out
+    alone = {"complex_modes.eigenvalues": given["complex_modes.eigenvalues"]}
+    code, out, _ = run_verify(write_candidate(tmp_path / "e.json", meta, alone), path, capsys)
+    assert code == 1
+    assert diagnosis_lines(out) == ["complex_modes is off and the assembly stage is not "
+                                    "provided: give it too, so that a model difference can be "
+                                    "told from a solver one"]
 
 
 def _flip_actuator(meta, arrays, k):
