@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test install clean
+.PHONY: run test install clean mutation
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,5 +23,14 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# Mutation testing of the physics modules (not CI: hours for all ~4700 mutants on 2 cores).
+# MUTANTS restricts the run to mutant names (globs), e.g. MUTANTS='native_model.control.*'.
+MUTANTS ?=
+mutation: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,sweep,mutation]'
+	rm -rf mutants/tests
+	nice -n 19 $(BIN)/mutmut run --max-children 1 $(MUTANTS)
+	$(BIN)/python tools/mutation_report.py
+
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results mutants

@@ -19,11 +19,26 @@ def jrun(*args):
     return json.loads(r.stdout)
 
 
-def test_kinematics_json():
+def test_kinematics_json(paper_cfg):
+    """The printed link angles close the loop (|B - C| = follower length, B from crank and
+    coupler) and the printed coupler midpoint is A + r2/2 e(theta2), to round-off; the
+    midpoint velocity is the time derivative of its position along the printed rates."""
     d = jrun("kinematics", "--angles", "0", "90", "--json")
-    assert set(d["links"]) == {"crank", "coupler", "follower"}
-    assert np.allclose(d["links"]["crank"]["angle_rad"], [0, np.pi / 2])
-    assert np.array(d["coupler_midpoint"]["position_m"]).shape == (2, 2)
+    L = paper_cfg.links
+    th = {k: np.array(v["angle_rad"]) for k, v in d["links"].items()}
+    w = {k: np.array(v["omega_rad_s"]) for k, v in d["links"].items()}
+    e = lambda a: np.stack([np.cos(a), np.sin(a)], axis=-1)
+    ep = lambda a: np.stack([-np.sin(a), np.cos(a)], axis=-1)
+    assert np.allclose(th["crank"], [0, np.pi / 2])
+    A = L.crank.length * e(th["crank"])
+    B = A + L.coupler.length * e(th["coupler"])
+    C = np.array([paper_cfg.geometry.ground_length, 0.0])
+    assert np.allclose(B, C + L.follower.length * e(th["follower"]), rtol=0, atol=1e-12)
+    mid = A + 0.5 * L.coupler.length * e(th["coupler"])
+    assert np.allclose(d["coupler_midpoint"]["position_m"], mid, rtol=0, atol=1e-12)
+    vel = (L.crank.length * w["crank"][:, None] * ep(th["crank"])
+           + 0.5 * L.coupler.length * w["coupler"][:, None] * ep(th["coupler"]))
+    assert np.allclose(d["coupler_midpoint"]["velocity_m_s"], vel, rtol=1e-12, atol=1e-12)
 
 
 def test_modes_frozen_json_paper_mesh():
@@ -67,9 +82,19 @@ def test_simulate_writes_results_series_and_figures(tmp_path):
             assert key in res[case]
     assert {"achieved_damping_ratios", "residual_damping_ratios"} <= set(res["controlled"])
     ts = np.load(tmp_path / "timeseries.npz")
-    assert {"time_s", "crank_angle_rad", "controlled_actuator_coupler_V", "uncontrolled_sensor_follower_V"} <= set(ts.files)
-    assert max(abs(ts["controlled_actuator_coupler_V"])) <= 500.0
-    assert (tmp_path / "fig3_response.png").stat().st_size > 0 and (tmp_path / "fig4_voltages.png").stat().st_size > 0
+    # the written series are the run the results describe: 2 cycles at 120 subintervals, the
+    # largest voltage of each actuator, saturated at the 500 V limit (the paper's loop needs more)
+    assert ts["time_s"].shape == (241,)
+    assert ts["time_s"][-1] == pytest.approx(2 * 60.0 / 398.0, rel=1e-12)
+    for link in ("crank", "coupler", "follower"):
+        v = ts[f"controlled_actuator_{link}_V"]
+        assert np.max(np.abs(v)) == pytest.approx(res["controlled"]["max_abs_voltage_V"][link], rel=1e-12)
+        assert np.max(np.abs(v)) == pytest.approx(500.0, rel=1e-12)
+        assert np.all(ts[f"uncontrolled_actuator_{link}_V"] == 0.0)
+    for fig in ("fig3_response.png", "fig4_voltages.png"):
+        head = (tmp_path / fig).read_bytes()[:24]
+        assert head[:8] == b"\x89PNG\r\n\x1a\n"
+        assert int.from_bytes(head[16:20], "big") >= 400  # a real figure, not an empty canvas
     assert r.stderr == "" or "it/s" not in r.stderr  # no progress bar with --json
 
 

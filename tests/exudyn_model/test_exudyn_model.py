@@ -68,7 +68,8 @@ def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
     zero outside. Tip rotation ``phi_tip = M Lp / EI_c`` (Lp = x2 - x1); tip deflection
     ``w_tip = int_x1^x2 (M / EI_c)(L - x) dx = M Lp (L - (x1 + x2) / 2) / EI_c``, with
     ``M = e31 b (h_beam + h_act) V``. Measured relative differences: rotation 1e-12 /
-    3e-10, deflection 5e-9 / 4e-8 (crank / coupler; geometric nonlinearity and Newton).
+    3e-10, deflection 5e-9 / 4e-8 (crank / coupler; geometric nonlinearity and Newton);
+    tolerance 1e-7.
     """
     act = cfg.patches_on(link, "actuator")[0]
     L = cfg.links[link].length
@@ -80,8 +81,8 @@ def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
     EI = (beam_section(cfg, link) + patch_section(cfg, act)).EI
     rot = M * act.length / EI
     defl = rot * (L - 0.5 * (act.start + act.end))
-    assert q[0, 2] == pytest.approx(rot, rel=1e-6)
-    assert q[0, 1] == pytest.approx(defl, rel=1e-6)
+    assert q[0, 2] == pytest.approx(rot, rel=1e-7)
+    assert q[0, 1] == pytest.approx(defl, rel=1e-7)
     assert rot > 0 and defl > 0  # positive voltage bends counter-clockwise (+Y)
 
 

@@ -83,3 +83,69 @@ def test_target_poles_keep_the_frequency_and_set_the_damping():
     np.testing.assert_allclose(np.abs(p), np.abs(lam), rtol=1e-15)
     np.testing.assert_allclose(-p.real / np.abs(p), 0.03, rtol=1e-13)
     assert np.all(np.sign(p.imag) == np.sign(lam.imag))
+
+
+def test_an_uncontrollable_mode_is_reported(synthetic_system):
+    """An actuator set that cannot reach a controlled mode (its Pi_c row zero: actuator
+    columns orthogonal to the mode's left vector) is a numerical failure, not a gain."""
+    from dataclasses import replace
+
+    from native_model.errors import NumericalError
+    cm = complex_modes(synthetic_system(n_act=2, seed=4), track=False)
+    Pi = cm.Pi.copy()
+    Pi[:, 2:4, :] = 0.0  # mode 2 (both pair members) unreachable
+    with pytest.raises(NumericalError, match="uncontrollable"):
+        design(replace(cm, Pi=Pi), n_controlled=2, target_damping=0.05, reference_fraction=0.3)
+    # two actuators acting alike (parallel columns): Pi_c^H Pi_c is singular
+    Pi = cm.Pi.copy()
+    Pi[:, :, 1] = 2.0 * Pi[:, :, 0]
+    with pytest.raises(NumericalError, match="singular"):
+        design(replace(cm, Pi=Pi), n_controlled=2, target_damping=0.05, reference_fraction=0.3)
+
+
+def test_a_broken_conjugate_pairing_is_reported(synthetic_system):
+    """Gains are real only when z_c holds conjugate pairs with conjugate Pi_c rows: a pair
+    whose second member's row is not the conjugate gives complex voltages, which are refused
+    (|imag| / |v| is O(1) against the round-off tolerance 1e-8)."""
+    from dataclasses import replace
+
+    from native_model.errors import NumericalError
+    cm = complex_modes(synthetic_system(n_act=4, seed=2), track=False)
+    Pi = cm.Pi.copy()
+    Pi[:, 1, :] *= np.exp(0.7j)  # second member no longer the conjugate of the first
+    with pytest.raises(NumericalError, match="not real"):
+        design(replace(cm, Pi=Pi), n_controlled=2, target_damping=0.05, reference_fraction=0.3)
+
+
+def test_an_overdamped_controlled_mode_is_reported(synthetic_system):
+    from dataclasses import replace
+
+    from native_model.errors import NumericalError
+    cm = complex_modes(synthetic_system(n_act=4), track=False)
+    with pytest.raises(NumericalError, match="overdamped"):
+        design(replace(cm, n_pairs=np.array([1])), n_controlled=2, target_damping=0.05,
+               reference_fraction=0.3)
+
+
+def test_every_underdamped_mode_may_be_controlled(synthetic_system):
+    """n_controlled equal to the number of pairs (4) is allowed: 8 modal rows, 4 actuators
+    (Pi_c has rank N = 4, the number of independent force directions), least squares; its
+    normal equations hold (tolerance as above)."""
+    cm = complex_modes(synthetic_system(n_act=4, seed=5), track=False)
+    assert cm.n_pairs[0] == 4
+    ctrl = design(cm, n_controlled=4, target_damping=0.05, reference_fraction=0.3)
+    lam, Pi_c = cm.lam[0], cm.Pi[0]
+    g = np.conj(Pi_c).T @ (Pi_c @ ctrl.F[0] - np.diag(target_poles(lam, 0.05) - lam))
+    assert np.max(np.abs(g)) <= _solve_tol(Pi_c) * np.linalg.norm(Pi_c, 2) * np.abs(lam).max()
+
+
+def test_imaginary_parts_are_judged_relative_to_the_size():
+    """``real_part_checked`` accepts round-off (|imag| <= 1e-8 |x|) and refuses more, at any
+    scale: small gains (1e-6) with a 1e-6 relative imaginary part are refused too."""
+    from native_model.control import real_part_checked
+    from native_model.errors import NumericalError
+    x = np.array([3.0 + 1e-10j, -2.0])
+    np.testing.assert_array_equal(real_part_checked(x, "x"), [3.0, -2.0])
+    for scale in (1e-6, 1.0, 1e6):
+        with pytest.raises(NumericalError, match="not real"):
+            real_part_checked(scale * np.array([1.0 + 1e-6j, 0.5]), "gain")

@@ -75,7 +75,7 @@ def test_eigenvalues_from_21_are_the_eigenvalues(running):
 def test_retained_eigenvalues_against_40_digit_arithmetic(running):
     """External truth: the eigenvalues of -A^-1 B in 40-digit arithmetic (mpmath).
 
-    The retained 5 pairs agree to 1e-10 relative (measured 7e-12). (Double-precision QZ on
+    The retained 5 pairs agree to 5e-11 relative (measured 7e-12). (Double-precision QZ on
     the unbalanced pencil is off by up to 1.5e-7 here, which is why it is not the oracle.)
     """
     import mpmath
@@ -86,7 +86,7 @@ def test_retained_eigenvalues_against_40_digit_arithmetic(running):
     exact = np.array([complex(e) for e in mpmath.eig(S, left=False, right=False)])
     for lam in cm.lam[i, :10]:
         e = exact[np.argmin(np.abs(exact - lam))]
-        assert abs(lam - e) <= 1e-10 * abs(e)
+        assert abs(lam - e) <= 5e-11 * abs(e)
 
 
 def test_pairs_sorted_and_conjugate(running):
