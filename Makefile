@@ -28,7 +28,7 @@ test: $(STAMP)
 MUTANTS ?=
 mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,sweep,mutation]'
-	rm -rf mutants/tests
+	rm -rf mutants/tests mutants/mutmut-stats.json
 	nice -n 19 $(BIN)/mutmut run --max-children 1 $(MUTANTS)
 	$(BIN)/python tools/mutation_report.py
 
