@@ -11,7 +11,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_the_paper_parameter_file_exists_once_inside_the_package():
     """No second copy that could drift from the one the code loads (nor a link to one)."""
-    skip = {".venv", "build", ".git"}
+    skip = {".venv", "build", ".git", "mutants"}  # mutants: mutmut's scratch copy (gitignored)
     found = [p for p in REPO.rglob("*.toml")
              if p.name != "pyproject.toml" and not skip & set(p.relative_to(REPO).parts)]
     assert found == [default_config_path()]

@@ -1,7 +1,7 @@
 """Kill rate per physics module from a ``mutmut run`` (``make mutation``).
 
 Reads mutmut's per-file results under ``mutants/`` and the reviewed list of equivalent
-mutants (``tools/mutation_equivalent.toml``: mutant name -> why no test can observe it), and
+mutants (``tools/mutation_equivalent.json``: mutant name -> why no test can observe it), and
 prints per module: mutants run, killed (a test failed or timed out), survived, equivalent
 among the survivors, not run, and the kill rate of the non-equivalent mutants that were run.
 Survivors that are not listed as equivalent are printed: each needs a test or a reason.
@@ -46,8 +46,7 @@ def summarise(results: dict, equivalent: dict) -> list[dict]:
 def main(argv=None) -> int:
     root = Path.cwd()
     cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["mutmut"]
-    eq_path = root / "tools" / "mutation_equivalent.toml"
-    equivalent = tomllib.loads(eq_path.read_text()) if eq_path.exists() else {}
+    equivalent = json.loads((root / "tools" / "mutation_equivalent.json").read_text())
     rows = summarise(module_results(root, cfg["only_mutate"]), equivalent)
     print(f"{'module':32s} {'mutants':>7s} {'run':>5s} {'killed':>6s} {'survived':>8s} "
           f"{'equiv.':>6s} {'kill rate (non-equiv.)':>22s}")
