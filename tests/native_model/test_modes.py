@@ -178,3 +178,14 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
     # the beta rule: mode 1 of the frozen linkage at crank angle 0 has exactly the ratio
     cm0 = complex_modes(assemble(model, [0.0], 0.0), track=False)
     assert cm0.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=1e-9)
+
+
+def test_frozen_modes_of_an_unsupported_linkage_are_refused(paper_cfg):
+    """Without the clamp at O and the pin at C the linkage has three rigid-body modes and
+    its mechanism mode: the frozen stiffness is singular (smallest eigenvalue ~1e-6 of round-off
+    against ~1e5), which is reported instead of returned as frequencies."""
+    from native_model.errors import NumericalError
+    from native_model.mesh import build_mesh
+    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    with pytest.raises(NumericalError, match="not positive definite"):
+        frozen_modes(free, [0.3])

@@ -69,6 +69,9 @@ def test_static_coupler_midpoint_against_beam_theory(paper_cfg, link):
     np.testing.assert_allclose(r["coupler_midpoint_displacement_m"], want, rtol=0, atol=1e-8 * scale)
     t2 = build_model(paper_cfg).fourbar.links([ANGLE], 0.0)["coupler"].angle[0]
     assert r["coupler_midpoint_transverse_m"] == pytest.approx(want @ _n(t2), rel=0, abs=1e-8 * scale)
+    # the returned nodal solution is the static solution of that load
+    v = np.array([VOLTS if p.link == link else 0.0 for p in paper_cfg.actuators])
+    np.testing.assert_array_equal(r["q"], static_displacement(build_model(paper_cfg, 16), ANGLE, v))
 
 
 def test_static_displacement_is_linear_and_superposes(paper_cfg):
