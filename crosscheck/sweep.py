@@ -237,6 +237,7 @@ def exudyn_cycles_needed(cfg: Config, f_min_hz: float) -> int:
 
 def exudyn_point(cfg: Config, spec: SweepSpec, f_min_hz: float) -> tuple[dict, dict]:
     """Exudyn's uncontrolled steady cycle and the NRMSE of each native variant against it."""
+    from native_model.cycle_metrics import peak_rms
     from native_model.parameters import with_overrides
     from crosscheck.scenarios import QUICK, uncontrolled_response
 
@@ -247,9 +248,7 @@ def exudyn_point(cfg: Config, spec: SweepSpec, f_min_hz: float) -> tuple[dict, d
     for name, over in native_variants(cfg).items():
         r = uncontrolled_response(with_overrides(cfg, model=over) if over else cfg, st, progress=lambda s: None)
         nrmse[name] = {**r["nrmse"], "max": max(r["nrmse"].values()), "native_peak_m": r["native_peak_m"]}
-        exu = exu or {"uncontrolled": {"steady_peak_m": r["exudyn_peak_m"],
-                                       "steady_rms_m": {ax: float(np.sqrt(np.mean(r["exudyn_mid"][:, j] ** 2)))
-                                                        for j, ax in enumerate("xy")},
+        exu = exu or {"uncontrolled": {**peak_rms(r["exudyn_mid"]).as_dict(),
                                        "cycles": cycles, "damping_model": "stiffness"}}
     return exu, nrmse
 

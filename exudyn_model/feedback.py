@@ -29,6 +29,7 @@ mesh, and can be unstable there (spill-over into modes the native model lacks).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable, Protocol
 
@@ -43,6 +44,7 @@ from exudyn_model.measure import NativeStateMap
 #: (Exudyn's own rule for numerical Jacobians: relative 1e-7, minimum coordinate size 0.01).
 FD_RELATIVE_STEP = 1e-7
 FD_MINIMUM_SIZE = 1e-2
+TWO_PI = 2.0 * math.pi
 
 
 class FeedbackLaw(Protocol):
@@ -106,7 +108,7 @@ class PeriodicStateFeedback:
     def subinterval(self, crank_angle: float) -> int:
         """Index of the gain set held at `crank_angle` (rad)."""
         S = self.gains.shape[0]
-        return int(np.floor(np.mod(crank_angle, 2 * np.pi) / (2 * np.pi) * S)) % S
+        return math.floor((float(crank_angle) % TWO_PI) / TWO_PI * S) % S
 
     def _raw(self, crank_angle, x):
         k = self.subinterval(crank_angle)
