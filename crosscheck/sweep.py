@@ -153,6 +153,7 @@ class SweepSpec:
     exudyn_subintervals: int = 720      # native subintervals of the comparison
     exudyn_steps_per_cycle: int = 2000
     exudyn_cycles: int | None = None    # None: enough for the slowest mode to settle
+    step_check: bool = True             # the uncontrolled Floquet multiplier at half the step too
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -195,6 +196,24 @@ def native_point(cfg: Config, spec: SweepSpec) -> dict:
 
     st = run_study(cfg, spec.control, spec.cycles, spec.subintervals)
     return {name: _case_metrics(c.metrics) for name, c in st.cases.items()}
+
+
+#: A point's Floquet multiplier counts as converged in the time step when halving the step
+#: changes the uncontrolled |mu| by less than this fraction. Measured on the paper's linkage:
+#: S = 360 -> 720 changes it by up to 22 % (500 rpm) and S = 360 puts a spurious unstable
+#: range at 630-780 rpm (|mu| = 2.02 at 700 rpm, 0.62 at S = 720 and 1440); S = 1440 -> 2880
+#: changes it by at most 0.3 % (100, 300, 500, 650, 800 rpm).
+STEP_TOLERANCE = 0.01
+
+
+def step_check(cfg: Config, spec: SweepSpec) -> dict:
+    """The uncontrolled Floquet multiplier at the study's subintervals S and at 2 S (a
+    step-doubling estimate of its time-discretisation error)."""
+    S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
+    mu = {n: floquet_max_abs(cfg, replace(spec, control="off", subintervals=n))["uncontrolled"] for n in (S, 2 * S)}
+    return {"subintervals": S, "floquet_max_abs": mu[S], "floquet_max_abs_half_step": mu[2 * S],
+            "relative_change": abs(mu[2 * S] - mu[S]) / mu[2 * S],
+            "converged": bool(abs(mu[2 * S] - mu[S]) <= STEP_TOLERANCE * mu[2 * S])}
 
 
 def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
@@ -253,14 +272,16 @@ def exudyn_point(cfg: Config, spec: SweepSpec, f_min_hz: float) -> tuple[dict, d
     return exu, nrmse
 
 
-def point_metrics(cfg: Config, spec: SweepSpec) -> dict:
-    """Everything one sweep point computes, from its configuration (see the module doc)."""
-    out = {"frozen_hz": frozen_range(cfg, spec.modes)}
+def point_metrics(cfg: Config, spec: SweepSpec, rec: dict) -> None:
+    """Everything one sweep point computes, from its configuration (see the module doc),
+    added to the record `rec` as it goes (what was computed before a failure stays)."""
+    rec["frozen_hz"] = frozen_range(cfg, spec.modes)
     if spec.solver in ("native", "both"):
-        out["native"] = native_point(cfg, spec)
+        if spec.step_check:
+            rec["step_check"] = step_check(cfg, spec)
+        rec["native"] = native_point(cfg, spec)
     if spec.solver in ("exudyn", "both"):
-        out["exudyn"], out["nrmse"] = exudyn_point(cfg, spec, out["frozen_hz"]["min"][0])
-    return out
+        rec["exudyn"], rec["nrmse"] = exudyn_point(cfg, spec, rec["frozen_hz"]["min"][0])
 
 
 def run_point(cfg_data: dict, point: dict, spec: SweepSpec, out_dir: str | None = None,
@@ -268,18 +289,21 @@ def run_point(cfg_data: dict, point: dict, spec: SweepSpec, out_dir: str | None 
     """One task: compute a point, record a failure with its error, write the result file.
 
     `cfg_data` is the base configuration as a plain mapping (it travels to Dask workers);
-    the file ``out_dir/points/<id>.json`` is written atomically (when `out_dir` is given).
+    ``compute(cfg, spec, rec)`` fills the record; the file ``out_dir/points/<id>.json`` is
+    written atomically (when `out_dir` is given). A point whose study fails numerically (an
+    unstable loop) still records its Floquet multipliers (``native_floquet_max_abs``).
     """
     t0 = time.perf_counter()
     rec = {"point": point, "id": point_id(point), "status": "ok", "error": None, "pid": os.getpid()}
     try:
         cfg = with_point(config_from_dict(cfg_data), point)
-        rec.update(compute(cfg, spec))
+        compute(cfg, spec, rec)
     except Exception as exc:  # noqa: BLE001 - a failed point is recorded with its error; the sweep goes on
         rec["status"] = "failed"
         rec["error"] = f"{type(exc).__name__}: {exc}"
         rec["traceback"] = traceback.format_exc(limit=4)
-        if isinstance(exc, NumericalError) and compute is point_metrics and spec.solver != "exudyn":
+        if isinstance(exc, NumericalError) and compute is point_metrics and spec.solver != "exudyn" \
+                and "native" not in rec:
             try:
                 rec["native_floquet_max_abs"] = floquet_max_abs(cfg, spec)
             except Exception as inner:  # noqa: BLE001 - recorded like the point's own error
@@ -478,6 +502,7 @@ def table(cfg: Config, params: list[tuple[str, list]], records: dict) -> dict:
             for ax in "xy":
                 row[f"peak_{case}_{ax}"] = col(lambda rec, c=case, a=ax: rec["native"][c]["steady_peak_m"][a])
                 row[f"rms_{case}_{ax}"] = col(lambda rec, c=case, a=ax: rec["native"][c]["steady_rms_m"][a])
+        row["step_change"] = col(lambda rec: rec["step_check"]["relative_change"])
         row["max_voltage_V"] = col(lambda rec: max(rec["native"]["controlled"]["max_abs_voltage_V"].values()))
         row["saturated_fraction"] = col(lambda rec: rec["native"]["controlled"]["saturated_fraction"])
         for ax in "xy":
@@ -493,7 +518,9 @@ def table(cfg: Config, params: list[tuple[str, list]], records: dict) -> dict:
 
 
 def findings(tab: dict, spec: SweepSpec) -> dict:
-    """Crossings, unstable ranges, response peaks and model-form trust limits per row."""
+    """Crossings, unstable ranges, response peaks and model-form trust limits per row, and
+    the points whose Floquet multiplier is not converged in the time step
+    (``step_unconverged``: halving the step changes it by more than :data:`STEP_TOLERANCE`)."""
     x = np.asarray(tab["x"], float)
     rows = []
     for row in tab["rows"]:
@@ -510,6 +537,8 @@ def findings(tab: dict, spec: SweepSpec) -> dict:
             peak = np.hypot(row[f"peak_{case}_x"], row[f"peak_{case}_y"])
             if np.any(np.isfinite(peak)):
                 f["peak_maxima"][case] = local_maxima(x, peak)
+        change = row["step_change"]
+        f["step_unconverged"] = [float(a) for a, c in zip(x, change) if c > STEP_TOLERANCE]
         for v, err in row["nrmse"].items():
             f["trusted_up_to"][v] = {f"{lvl:g}": trusted_up_to(x, err, lvl) for lvl in TRUST_LEVELS}
         rows.append(f)

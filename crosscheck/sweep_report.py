@@ -22,7 +22,7 @@ import numpy as np
 
 from crosscheck.commands._common import write_atomic
 from crosscheck.figures import plt, save
-from crosscheck.sweep import SPEED_KEY, TRUST_LEVELS
+from crosscheck.sweep import SPEED_KEY, STEP_TOLERANCE, TRUST_LEVELS
 
 
 def _label(tab: dict, row: dict, base: str) -> str:
@@ -72,6 +72,10 @@ def floquet_chart(tab: dict, found: dict, path: Path) -> Path:
                 ax.plot(x, mu, ls, color=f"C{i}", marker=".", ms=3, label=_label(tab, row, case))
             for r in f["unstable"].get(case, []):
                 ax.axvspan(r["from"], r["to"], color="r", alpha=0.15, lw=0)
+        bad = np.isin(x, f["step_unconverged"])
+        if np.any(bad):
+            ax.plot(x[bad], row["floquet_uncontrolled"][bad], "o", mfc="none", mec="r", ms=7,
+                    label=_label(tab, row, f"halving the step changes |μ| by > {STEP_TOLERANCE:.0%}"))
     ax.axhline(1.0, color="r", lw=0.8, ls="--", label="|μ| = 1 (stability limit)")
     ax.set_xlabel(tab["x_key"])
     ax.set_ylabel("largest Floquet multiplier |μ|")
@@ -168,12 +172,16 @@ def html_page(summary: dict, tab: dict, found: dict, images: list[Path]) -> str:
                             [[case, r["from"], r["to"], r["max_abs"]]
                              for case, rs in f["unstable"].items() for r in rs]) if any(f["unstable"].values())
                      else "<p>none: every point is stable</p>")
+        if f["step_unconverged"]:
+            parts.append(f"<p>Floquet multiplier not converged in the time step (halving it changes |μ| by "
+                         f"more than {STEP_TOLERANCE:.0%}) at {tab['x_key']} = "
+                         f"{', '.join(f'{v:g}' for v in f['step_unconverged'])}: refine --subintervals.</p>")
         if f["trusted_up_to"]:
             parts.append(f"<h2>Model-form error within a level up to{tag}</h2>")
             parts.append(_table(["native variant"] + [f"NRMSE ≤ {lvl:.0%}" for lvl in TRUST_LEVELS],
                                 [[v] + [t[f"{lvl:g}"] for lvl in TRUST_LEVELS] for v, t in f["trusted_up_to"].items()]))
         parts.append(f"<h2>Points{tag}</h2>")
-        cols = ["floquet_uncontrolled", "floquet_controlled", "peak_uncontrolled_x", "peak_uncontrolled_y",
+        cols = ["floquet_uncontrolled", "step_change", "floquet_controlled", "peak_uncontrolled_x", "peak_uncontrolled_y",
                 "peak_controlled_x", "peak_controlled_y", "max_voltage_V", "saturated_fraction",
                 "peak_exudyn_x", "peak_exudyn_y"]
         cols = [c for c in cols if np.any(np.isfinite(row[c]))]

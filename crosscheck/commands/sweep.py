@@ -44,6 +44,8 @@ def add_parser(sub) -> None:
     p.add_argument("--exudyn-mesh", default="2", help="elements per link in the Exudyn comparison (default 2)")
     p.add_argument("--exudyn-cycles", default=None,
                    help="Exudyn cycles (default: until the slowest mode's transient is below 1e-3)")
+    p.add_argument("--no-step-check", action="store_true",
+                   help="skip the uncontrolled Floquet multiplier at half the step (its convergence check)")
     p.add_argument("--out", default="results/sweep", metavar="DIR")
     p.add_argument("--json", action="store_true", help="print sweep.json on stdout")
     p.add_argument("--resume", action="store_true", help="keep the finished points of the same sweep in DIR")
@@ -74,7 +76,7 @@ def run(args) -> int:
     spec = SweepSpec(solver=args.solver, control=args.control, cycles=_int_option(args, "cycles"),
                      subintervals=_int_option(args, "subintervals"), modes=_int_option(args, "modes"),
                      harmonics=_int_option(args, "harmonics"), exudyn_mesh=_int_option(args, "exudyn_mesh"),
-                     exudyn_cycles=_int_option(args, "exudyn_cycles"))
+                     exudyn_cycles=_int_option(args, "exudyn_cycles"), step_check=not args.no_step_check)
     summary, paths = run_sweep(cfg, params, spec, Path(args.out), resume=args.resume, scheduler=args.scheduler,
                                workers=_int_option(args, "workers"), serial=args.serial,
                                progress=None if args.json else progress_factory("points"))
@@ -88,6 +90,9 @@ def run(args) -> int:
             for case, rs in row["unstable"].items():
                 for r in rs:
                     print(f"unstable ({case}): {r['from']:.6g} .. {r['to']:.6g}, max |mu| {r['max_abs']:.4f}")
+            if row["step_unconverged"]:
+                print(f"Floquet multiplier not converged in the time step at {len(row['step_unconverged'])} "
+                      "point(s): refine --subintervals (see sweep.html)")
             for v, t in row["trusted_up_to"].items():
                 print(f"{v}: NRMSE within " + ", ".join(f"{float(k):.0%} up to {u if u is None else f'{u:.6g}'}"
                                                           for k, u in t.items()))

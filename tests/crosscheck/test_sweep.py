@@ -116,10 +116,10 @@ def test_exudyn_point_is_the_cross_checks_single_speed_comparison(paper_cfg, tmp
 
 
 def test_failed_point_is_recorded_and_the_sweep_goes_on(paper_cfg, tmp_path):
-    def compute(cfg, spec):
+    def compute(cfg, spec, rec):
         if cfg.operation.crank_speed_rpm == 200.0:
             raise np.linalg.LinAlgError("singular matrix (deliberate)")
-        return {"native": {"uncontrolled": {"floquet_max_abs": cfg.operation.crank_speed_rpm / 1000}}}
+        rec["native"] = {"uncontrolled": {"floquet_max_abs": cfg.operation.crank_speed_rpm / 1000}}
 
     summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [100.0, 200.0, 300.0])], SweepSpec(control="off"),
                            tmp_path, serial=True, compute=compute)
@@ -142,7 +142,7 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
         raise NumericalError("the open loop is unstable (deliberate)")
 
     monkeypatch.setattr(study, "run_study", unstable)
-    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0])], SweepSpec(control="both", cycles=1), tmp_path,
+    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0])], SweepSpec(control="both", cycles=1, step_check=False), tmp_path,
                            serial=True)
     rec = summary["points"][0]
     assert rec["status"] == "failed" and "unstable (deliberate)" in rec["error"]
@@ -152,11 +152,27 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
     assert row["unstable"]["uncontrolled"] == []  # the multiplier is on the chart (< 1 here)
 
 
+def test_step_check_flags_the_spurious_instability_of_a_coarse_step(paper_cfg, tmp_path):
+    """At 700 rpm and S = 360 subintervals the piecewise-constant scheme is unstable
+    (|mu| = 2.02) where S = 720 and 1440 agree on 0.61-0.62: the point is flagged. At 500 rpm
+    and S = 720 halving the step changes |mu| by 1e-4 (0.52440 -> 0.52446): not flagged."""
+    coarse, _ = run_sweep(paper_cfg, [(SPEED_KEY, [700.0])], SweepSpec(control="off", cycles=1, subintervals=360),
+                          tmp_path / "c", serial=True)
+    rec = coarse["points"][0]
+    assert rec["status"] == "failed" and "unstable" in rec["error"]
+    assert rec["step_check"]["floquet_max_abs"] > 1 > rec["step_check"]["floquet_max_abs_half_step"]
+    assert coarse["findings"]["rows"][0]["step_unconverged"] == [700.0]
+    fine, _ = run_sweep(paper_cfg, [(SPEED_KEY, [500.0])], SweepSpec(control="off", cycles=1, subintervals=720),
+                        tmp_path / "f", serial=True)
+    assert fine["points"][0]["step_check"]["converged"]
+    assert fine["findings"]["rows"][0]["step_unconverged"] == []
+
+
 # --- resume -------------------------------------------------------------------------------
 def test_killed_sweep_resumes_without_recomputing_finished_points(tmp_path):
     out = tmp_path / "s"
     args = ["sweep", "--param", "operation.crank_speed_rpm=250:500:50", "--control", "off",
-            "--cycles", "1", "--serial", "--out", str(out)]
+            "--cycles", "1", "--no-step-check", "--serial", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, "-m", "crosscheck.cli", *args], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     pts = out / "points"
@@ -193,12 +209,12 @@ def test_sweep_on_a_running_local_cluster_with_two_workers(paper_cfg, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   silence_logs=logging.ERROR) as cluster:
         r = flexlink("sweep", "--param", "operation.crank_speed_rpm=400,600", "--control", "off", "--cycles", "1",
-                     "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "d"), "--json")
+                     "--no-step-check", "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "d"), "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["counts"]["ok"] == 2
     assert len({p["pid"] for p in d["points"]}) >= 1 and all(p["pid"] != os.getpid() for p in d["points"])
-    serial, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0, 600.0])], SweepSpec(control="off", cycles=1),
+    serial, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0, 600.0])], SweepSpec(control="off", cycles=1, step_check=False),
                           tmp_path / "s", serial=True)
     for a, b in zip(d["points"], serial["points"]):
         assert a["native"] == b["native"] and a["frozen_hz"] == b["frozen_hz"]
@@ -206,7 +222,7 @@ def test_sweep_on_a_running_local_cluster_with_two_workers(paper_cfg, tmp_path):
 
 # --- what a sweep finds -------------------------------------------------------------------
 def test_campbell_crossings_agree_with_frozen_frequencies_at_those_speeds(paper_cfg, tmp_path):
-    spec = SweepSpec(control="off", cycles=1, harmonics=8)
+    spec = SweepSpec(control="off", cycles=1, harmonics=8, step_check=False)
     summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [550.0, 650.0, 750.0, 850.0])], spec, tmp_path, serial=True)
     cross = summary["findings"]["rows"][0]["campbell_crossings"]
     assert {(c["mode"], c["harmonic"]) for c in cross} >= {(1, 6), (1, 7), (1, 8)}
@@ -232,7 +248,7 @@ def _mathieu_point(omega0, eps, zeta, S):
     """A sweep point function for ``y'' + 2 zeta omega0 y' + omega0^2 (1 + eps cos(Omega t)) y = 0``,
     Omega the point's crank speed; its Floquet multiplier by the library's monodromy of the
     piecewise-constant propagators (the linkage's scheme)."""
-    def compute(cfg, spec):
+    def compute(cfg, spec, rec):
         W = cfg.operation.crank_speed
         dt = 2 * np.pi / W / S
         t = (np.arange(S) + 0.5) * dt
@@ -244,7 +260,7 @@ def _mathieu_point(omega0, eps, zeta, S):
         prop = CyclePropagators("full", S, dt, Phi, np.zeros((S, 2)), np.zeros((S, 2, 0)), None, None, None, None,
                                 None, None, None, None, None, None, None)
         P, _ = monodromy(prop, False)
-        return {"native": {"uncontrolled": {"floquet_max_abs": float(np.max(np.abs(np.linalg.eigvals(P))))}}}
+        rec["native"] = {"uncontrolled": {"floquet_max_abs": float(np.max(np.abs(np.linalg.eigvals(P))))}}
     return compute
 
 
@@ -341,7 +357,7 @@ def chromium():
 @pytest.mark.browser
 def test_html_page_opens_in_headless_chromium_with_every_image_loaded(paper_cfg, tmp_path, chromium):
     (chrome, driver_path), webdriver, Service = chromium
-    run_sweep(paper_cfg, [(SPEED_KEY, [300.0, 500.0])], SweepSpec(control="off", cycles=1), tmp_path, serial=True)
+    run_sweep(paper_cfg, [(SPEED_KEY, [300.0, 500.0])], SweepSpec(control="off", cycles=1, step_check=False), tmp_path, serial=True)
     page = tmp_path / "sweep.html"
     assert "src=\"data:image/png;base64," in page.read_text() and "http" not in page.read_text()
     opts = webdriver.ChromeOptions()
