@@ -206,14 +206,18 @@ def native_point(cfg: Config, spec: SweepSpec) -> dict:
 STEP_TOLERANCE = 0.01
 
 
-def step_check(cfg: Config, spec: SweepSpec) -> dict:
-    """The uncontrolled Floquet multiplier at the study's subintervals S and at 2 S (a
-    step-doubling estimate of its time-discretisation error)."""
+def step_check(cfg: Config, spec: SweepSpec, mu: float | None = None) -> dict:
+    """The uncontrolled Floquet multiplier at the study's subintervals S (`mu` when the study
+    gave it) and at 2 S: a step-doubling estimate of its time-discretisation error."""
     S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
-    mu = {n: floquet_max_abs(cfg, replace(spec, control="off", subintervals=n))["uncontrolled"] for n in (S, 2 * S)}
-    return {"subintervals": S, "floquet_max_abs": mu[S], "floquet_max_abs_half_step": mu[2 * S],
-            "relative_change": abs(mu[2 * S] - mu[S]) / mu[2 * S],
-            "converged": bool(abs(mu[2 * S] - mu[S]) <= STEP_TOLERANCE * mu[2 * S])}
+
+    def at(n):
+        return floquet_max_abs(cfg, replace(spec, control="off", subintervals=n))["uncontrolled"]
+
+    mu = at(S) if mu is None else mu
+    mu2 = at(2 * S)
+    return {"subintervals": S, "floquet_max_abs": mu, "floquet_max_abs_half_step": mu2,
+            "relative_change": abs(mu2 - mu) / mu2, "converged": bool(abs(mu2 - mu) <= STEP_TOLERANCE * mu2)}
 
 
 def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
@@ -277,9 +281,12 @@ def point_metrics(cfg: Config, spec: SweepSpec, rec: dict) -> None:
     added to the record `rec` as it goes (what was computed before a failure stays)."""
     rec["frozen_hz"] = frozen_range(cfg, spec.modes)
     if spec.solver in ("native", "both"):
-        if spec.step_check:
-            rec["step_check"] = step_check(cfg, spec)
-        rec["native"] = native_point(cfg, spec)
+        try:
+            rec["native"] = native_point(cfg, spec)
+        finally:  # also for a study that failed (an unstable loop may be the step's artefact)
+            if spec.step_check:
+                mu = rec.get("native", {}).get("uncontrolled", {}).get("floquet_max_abs")
+                rec["step_check"] = step_check(cfg, spec, mu)
     if spec.solver in ("exudyn", "both"):
         rec["exudyn"], rec["nrmse"] = exudyn_point(cfg, spec, rec["frozen_hz"]["min"][0])
 

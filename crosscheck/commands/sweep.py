@@ -42,6 +42,9 @@ def add_parser(sub) -> None:
     p.add_argument("--modes", default="3", help="frozen modes in the Campbell diagram (default 3)")
     p.add_argument("--harmonics", default="8", help="crank harmonics k = 1..K drawn and crossed (default 8)")
     p.add_argument("--exudyn-mesh", default="2", help="elements per link in the Exudyn comparison (default 2)")
+    p.add_argument("--exudyn-subintervals", default="720",
+                   help="native subintervals per cycle of the Exudyn comparison (default 720)")
+    p.add_argument("--exudyn-steps", default="2000", help="Exudyn time steps per cycle (default 2000)")
     p.add_argument("--exudyn-cycles", default=None,
                    help="Exudyn cycles (default: until the slowest mode's transient is below 1e-3)")
     p.add_argument("--no-step-check", action="store_true",
@@ -76,6 +79,8 @@ def run(args) -> int:
     spec = SweepSpec(solver=args.solver, control=args.control, cycles=_int_option(args, "cycles"),
                      subintervals=_int_option(args, "subintervals"), modes=_int_option(args, "modes"),
                      harmonics=_int_option(args, "harmonics"), exudyn_mesh=_int_option(args, "exudyn_mesh"),
+                     exudyn_subintervals=_int_option(args, "exudyn_subintervals"),
+                     exudyn_steps_per_cycle=_int_option(args, "exudyn_steps"),
                      exudyn_cycles=_int_option(args, "exudyn_cycles"), step_check=not args.no_step_check)
     summary, paths = run_sweep(cfg, params, spec, Path(args.out), resume=args.resume, scheduler=args.scheduler,
                                workers=_int_option(args, "workers"), serial=args.serial,

@@ -142,8 +142,8 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
         raise NumericalError("the open loop is unstable (deliberate)")
 
     monkeypatch.setattr(study, "run_study", unstable)
-    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0])], SweepSpec(control="both", cycles=1, step_check=False), tmp_path,
-                           serial=True)
+    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [400.0])], SweepSpec(control="both", cycles=1, step_check=False),
+                           tmp_path, serial=True)
     rec = summary["points"][0]
     assert rec["status"] == "failed" and "unstable (deliberate)" in rec["error"]
     for name, case in direct.cases.items():
