@@ -318,11 +318,17 @@ def run_point(cfg_data: dict, point: dict, spec: SweepSpec, out_dir: str | None 
     rec["wall_time_s"] = time.perf_counter() - t0
     rec = to_jsonable(rec)
     if out_dir is not None:
-        write_atomic(Path(out_dir) / "points" / f"{rec['id']}.json", json.dumps(rec, indent=1) + "\n")
+        write_atomic(_points_dir(Path(out_dir)) / f"{rec['id']}.json", json.dumps(rec, indent=1) + "\n")
     return rec
 
 
 # --- execution ----------------------------------------------------------------------------
+def _points_dir(out: Path) -> Path:
+    d = out / "points"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
 def load_done(out: Path, points: list[dict]) -> dict:
     """Result files already written for these points (by id); unreadable ones are redone."""
     done = {}
@@ -365,7 +371,7 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
 
     def finish(rec):
         records[rec["id"]] = rec
-        f = out / "points" / f"{rec['id']}.json"
+        f = _points_dir(out) / f"{rec['id']}.json"
         if not f.exists():
             write_atomic(f, json.dumps(rec, indent=1) + "\n")
         if rec["status"] != "ok":
@@ -614,6 +620,7 @@ def run_sweep(cfg: Config, params: list[tuple[str, list]], spec: SweepSpec, out:
     man = manifest(cfg, params, spec)
     if resume:
         _check_resumable(out, man)
+    _points_dir(out)
     write_atomic(out / "manifest.json", json.dumps(man, indent=1) + "\n")
     done = load_done(out, points) if resume else {}
     t0 = time.perf_counter()
