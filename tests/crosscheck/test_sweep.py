@@ -206,7 +206,7 @@ def test_sweep_on_a_running_local_cluster_with_two_workers(paper_cfg, tmp_path):
     distributed = pytest.importorskip("distributed", reason="the 'sweep' extra (distributed) is not installed")
     import logging
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
                                   silence_logs=logging.ERROR) as cluster:
         r = flexlink("sweep", "--param", "operation.crank_speed_rpm=400,600", "--control", "off", "--cycles", "1",
                      "--no-step-check", "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "d"), "--json")
