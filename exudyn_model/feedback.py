@@ -245,11 +245,33 @@ class FeedbackLoop:
         self.error: Exception | None = None
         self._offsets_time = None
         self._offsets = None
+        self._grid = np.zeros(0)
+        self._grid_offsets = None
+
+    def prepare(self, times) -> None:
+        """Compute the rigid-motion offsets of the native state at `times` in one call.
+
+        Exudyn evaluates the loop at the end times of its steps, many times per step; the
+        offsets at those (uniformly spaced) times are then looked up instead of being
+        computed at every new time. Other times are computed when they occur.
+        """
+        self._grid = np.asarray(times, float)
+        drive = [self.drive(t) for t in self._grid]
+        self._grid_offsets = self.map.rigid_offsets(np.array([d[0] for d in drive]),
+                                                    np.array([d[1] for d in drive]))
+
+    def _rigid_offsets(self, t, th, om):
+        g = self._grid
+        if g.size > 1:
+            i = int(round((t - g[0]) / (g[1] - g[0])))
+            if 0 <= i < g.size and g[i] == t:
+                return self._grid_offsets[0][i:i + 1], self._grid_offsets[1][i:i + 1]
+        return self.map.rigid_offsets([th], [om])
 
     def _state(self, t, q, qt):
         th, om = self.drive(t)
         if self._offsets_time != t:   # Newton iterates many times at one t
-            self._offsets = self.map.rigid_offsets([th], [om])
+            self._offsets = self._rigid_offsets(t, th, om)
             self._offsets_time = t
         dq, dqt = self.map.state(q[self.sel], qt[self.sel], th, om, self._offsets)
         return th, np.concatenate([dqt[0], dq[0]])

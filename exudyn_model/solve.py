@@ -165,6 +165,8 @@ def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = Fa
     ts, Us, Uts, Vs = [0.0], [u0], [ut0], [voltages(0.0, u0, ut0)]
     n_steps = int(round(t_end / step))
     report = max(1, n_steps // 20)
+    if loop is not None:
+        loop.prepare(np.arange(n_steps + 1) * step)
 
     def post(mbs_, t):
         if t <= ts[-1]:  # Exudyn also calls it for the initial state
