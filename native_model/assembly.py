@@ -152,8 +152,10 @@ def build_model(cfg: Config, mesh="paper") -> LinkageModel:
     inputs, a_of, s_of = element_inputs(cfg, m)
     consts = element_constants_many(inputs)
     structure = build_structure(m, consts, a_of, s_of, len(cfg.actuators), len(cfg.sensors))
-    return LinkageModel(cfg, m, FourBar.from_config(cfg), tuple(consts), tuple(a_of),
-                        tuple(s_of), structure)
+    model = LinkageModel(cfg, m, FourBar.from_config(cfg), tuple(consts), tuple(a_of),
+                         tuple(s_of), structure)
+    from native_model.geometric import with_setting  # geometric builds on this module
+    return with_setting(model)
 
 
 def rotation(theta: np.ndarray, order: int = 0) -> np.ndarray:

@@ -184,6 +184,7 @@ class Model(_Frozen):
     sensor_stiffening: bool
     damping: Literal["modal", "stiffness"]
     damping_ratio: float = Field(ge=0, lt=1)
+    geometric_stiffness: Literal["none", "quasi_static", "dynamic"] = "none"
 
 
 class Control(_Frozen):

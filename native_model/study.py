@@ -133,6 +133,9 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
+    if cfg.model.geometric_stiffness == "dynamic":
+        raise InputError("'dynamic' iterates the response's own axial strains, which only the cross-check "
+                         "does; the study takes 'none' or 'quasi_static'", "model.geometric_stiffness")
     model = build_model(cfg, mesh)
     names = [n for n, on in (("uncontrolled", control != "on"), ("controlled", control != "off")) if on]
     prop = precompute(model, S, control="controlled" in names, path=path)
@@ -176,7 +179,8 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         bar.close()
     settings = {"cycles": cycles, "subintervals": S, "path": path, "mesh": str(mesh), "dof": model.n_dof,
                 "crank_speed_rpm": cfg.operation.crank_speed_rpm, "damping_model": cfg.model.damping,
-                "damping_ratio": cfg.model.damping_ratio, "retained_modes": cfg.control.retained_modes,
+                "damping_ratio": cfg.model.damping_ratio, "geometric_stiffness": cfg.model.geometric_stiffness,
+                "retained_modes": cfg.control.retained_modes,
                 "controlled_modes": cfg.control.controlled_modes,
                 "target_damping_ratio": cfg.control.target_damping_ratio,
                 "reference_fraction": cfg.control.reference_fraction, "actuator_limit_V": limit,
