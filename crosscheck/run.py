@@ -49,8 +49,8 @@ def run_crosscheck(cfg: Config, settings: sc.Settings, out, progress=None, exudy
         "native": native_total, "exudyn": te["total"],
         "ratio_native_to_exudyn": native_total / te["total"],
         "detail": {
-            "native: one-cycle propagators (precompute)": tn["precompute"],
-            "native: steady state by monodromy": tn["steady_state"],
+            "native: model (mesh, element constants, structure)": tn["precompute"],
+            "native: propagators and steady cycle": tn["steady_state"],
             "native: one more crank cycle (march)": tn["per_cycle"],
             f"Exudyn: {unc['exudyn_cycles']} cycles to steady state": te["total"],
             "Exudyn: per crank cycle": te["per_cycle"],

@@ -32,6 +32,7 @@ from native_model.errors import InputError, NumericalError
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
+from native_model.geometric import dynamic_steady_state
 from native_model.simulation import (
     coupler_midpoint_operator, march, precompute, steady_state, without_control,
 )
@@ -133,12 +134,21 @@ def frozen_frequencies(cfg: Config, st: Settings, exudyn_cfg: Config | None = No
 
 
 # --- responses ----------------------------------------------------------------------
+def native_steady_cycle(model, S: int):
+    """``(propagators, steady state)`` of the uncontrolled steady cycle with the model's
+    geometric-stiffness setting (``dynamic``: the fixed point of its own strains)."""
+    if model.cfg.model.geometric_stiffness == "dynamic":
+        sol = dynamic_steady_state(model, S)
+        return sol.propagators, sol.result
+    prop = precompute(model, S, path="full")
+    return prop, steady_state(prop)
+
+
 def _native_steady(cfg: Config, mesh, S: int) -> dict:
     t0 = time.perf_counter()
     model = build_model(cfg, mesh)
-    prop = precompute(model, S, path="full")
     t1 = time.perf_counter()
-    ss = steady_state(prop)
+    prop, ss = native_steady_cycle(model, S)
     t2 = time.perf_counter()
     march(prop, 1)
     t3 = time.perf_counter()

@@ -109,7 +109,7 @@ def test_exudyn_point_is_the_cross_checks_single_speed_comparison(paper_cfg, tmp
     assert rec["status"] == "ok", rec["error"]
     st = replace(QUICK, response_mesh=2, subintervals=360, exudyn_cycles=2, steps_per_cycle=500)
     direct = uncontrolled_response(paper_cfg, st, 300.0, progress=lambda s: None)
-    assert set(rec["nrmse"]) == {"ked"}
+    assert set(rec["nrmse"]) == {"ked", "gs_quasi_static", "gs_dynamic"}
     assert {ax: rec["nrmse"]["ked"][ax] for ax in "xy"} == direct["nrmse"]
     assert rec["exudyn"]["uncontrolled"]["steady_peak_m"] == direct["exudyn_peak_m"]
     assert (tmp_path / "nrmse.png") in paths
