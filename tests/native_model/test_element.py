@@ -246,6 +246,9 @@ def test_point_masses_reduce_to_newton_in_the_global_frame(rng):
 
 # --- API behaviour ------------------------------------------------------------------------------
 def test_local_matrices_is_vectorised_over_states(rng):
+    """A batch of states gives what each state gives alone. (The values themselves are
+    checked against the Lagrangian oracle in test_codegen.py, not against a copy of the
+    formulas.)"""
     L, c, _ = _loaded_element(rng)
     states = [rng.uniform(-2, 2, 7) for _ in range(5)]
     batch = local_matrices(c, *states)
@@ -254,10 +257,6 @@ def test_local_matrices_is_vectorised_over_states(rng):
         single = local_matrices(c, *(np.array([s[k]]) for s in states))
         for b, s in zip(batch, single):
             np.testing.assert_allclose(b[k], s[0], rtol=1e-15, atol=0)
-    th, w, al = states[:3]
-    np.testing.assert_allclose(batch[1], 2 * w[:, None, None] * c.G, rtol=1e-15)
-    np.testing.assert_allclose(batch[2], c.K - (w * w)[:, None, None] * c.M_spin + al[:, None, None] * c.G,
-                               rtol=1e-15)
 
 
 def test_importing_the_element_does_not_import_casadi():
