@@ -29,6 +29,12 @@ def test_square_feedforward_turns_the_forcing_into_the_reference(synthetic_syste
         np.testing.assert_allclose(Pi_c @ ctrl.v2[0], (f - 1.0) * w_c, rtol=0, atol=tol)
         # the closed-loop forcing of the controlled modes is f w_c
         np.testing.assert_allclose(w_c + Pi_c @ ctrl.v2[0], f * w_c, rtol=0, atol=tol)
+        # square Pi_c: the reported closed-loop poles are exactly the requested ones
+        want = target_poles(cm.lam[0, :4], 0.05)
+        got = ctrl.closed_poles[0]
+        assert ctrl.n_controlled == 2 and ctrl.target_damping == 0.05
+        np.testing.assert_array_equal(ctrl.open_poles[0], cm.lam[0, :4])
+        assert all(np.min(np.abs(got - p)) <= 1e-8 * abs(p) for p in want), (got, want)
 
 
 def _solve_tol(Pi_c):
@@ -113,8 +119,13 @@ def test_a_broken_conjugate_pairing_is_reported(synthetic_system):
     cm = complex_modes(synthetic_system(n_act=4, seed=2), track=False)
     Pi = cm.Pi.copy()
     Pi[:, 1, :] *= np.exp(0.7j)  # second member no longer the conjugate of the first
-    with pytest.raises(NumericalError, match="not real"):
+    with pytest.raises(NumericalError, match="feedforward voltage v2 is not real"):
         design(replace(cm, Pi=Pi), n_controlled=2, target_damping=0.05, reference_fraction=0.3)
+    # Pi_c intact (real v2) but the second member's left vector re-phased: F W_c is complex
+    Xl = cm.Xl.copy()
+    Xl[:, :, 1] *= np.exp(0.7j)
+    with pytest.raises(NumericalError, match="state feedback gain F W_c is not real"):
+        design(replace(cm, Xl=Xl), n_controlled=2, target_damping=0.05, reference_fraction=0.3)
 
 
 def test_an_overdamped_controlled_mode_is_reported(synthetic_system):
