@@ -152,12 +152,13 @@ def _native_steady(cfg: Config, mesh, S: int) -> dict:
     t2 = time.perf_counter()
     march(prop, 1)
     t3 = time.perf_counter()
-    ang = np.arange(S) * 2 * np.pi / S
+    per = prop.samples_per_cycle
+    ang = np.arange(per) * 2 * np.pi / per
     mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), ss.response.q[:-1])
     Ds = assemble(model, ang, cfg.operation.crank_speed, damping="none").D_s
     vs = np.einsum("nij,nj->ni", Ds, ss.response.q[:-1])
     T = cfg.operation.period
-    return {"time": np.arange(S) * T / S, "coupler_mid": mid, "sensor_voltages": vs,
+    return {"time": np.arange(per) * T / per, "coupler_mid": mid, "sensor_voltages": vs,
             "floquet_max_abs": ss.floquet_max_abs, "dof": model.n_dof,
             "timing_s": {"precompute": t1 - t0, "steady_state": t2 - t1, "per_cycle": t3 - t2}}
 
@@ -262,13 +263,13 @@ def closed_loop(cfg: Config, st: Settings, progress=print) -> dict:
     Fx_plant[:, :, Nf + idx] = np.repeat(Fx[:, :, Nc:], rep, axis=0)
     prop = precompute(plant, Sp, control=True, path="full", gains=(Fx_plant, np.repeat(v2, rep, axis=0)))
     n = st.closed_loop_cycles
-    ang = np.arange(Sp) * 2 * np.pi / Sp
-    Cmid = coupler_midpoint_operator(plant, ang)
+    per = prop.samples_per_cycle
+    Cmid = coupler_midpoint_operator(plant, np.arange(per) * 2 * np.pi / per)
     T = c.operation.period
     native = {}
     for name, pr, limit in (("controlled", prop, lim), ("uncontrolled", without_control(prop), None)):
         r = march(pr, n, limit)
-        k = np.arange(r.q.shape[0]) % Sp
+        k = np.arange(r.q.shape[0]) % per
         native[name] = {"time": r.time, "coupler_mid": np.einsum("nij,nj->ni", Cmid[k], r.q),
                         "voltages": r.voltages, "saturated_fraction": float(np.mean(r.saturated[:-1]))}
 

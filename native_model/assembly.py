@@ -374,15 +374,16 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
 def modal_damping_matrix(M: np.ndarray, K: np.ndarray, ratio: float) -> np.ndarray:
     """``M Phi diag(2 zeta omega_i) Phi^T M`` from the frozen modes (mass-normalised Phi).
 
-    Gives every frozen mode the damping ratio `ratio` exactly (batched over axis 0).
+    Gives every frozen mode the damping ratio `ratio` exactly (batched over axis 0). With
+    ``M = L L^T`` and ``L^-1 K L^-T = U diag(omega^2) U^T``: ``M Phi = L U``.
     """
-    out = np.empty_like(M)
-    for i in range(M.shape[0]):
-        w2, Phi = scipy.linalg.eigh(K[i], M[i])
-        w = np.sqrt(np.clip(w2, 0.0, None))
-        MPhi = M[i] @ Phi
-        out[i] = (MPhi * (2.0 * ratio * w)) @ MPhi.T
-    return out
+    L = np.linalg.cholesky(M)
+    Linv = np.linalg.inv(L)
+    A = Linv @ K @ np.swapaxes(Linv, 1, 2)
+    w2, U = np.linalg.eigh(0.5 * (A + np.swapaxes(A, 1, 2)))
+    w = np.sqrt(np.clip(w2, 0.0, None))
+    LU = L @ U
+    return (LU * (2.0 * ratio * w)[:, None, :]) @ np.swapaxes(LU, 1, 2)
 
 
 def frozen_frequencies_rad(model: LinkageModel, crank_angle) -> np.ndarray:

@@ -161,7 +161,7 @@ def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
 
 def response_stage(model: LinkageModel, S: int) -> dict:
     """Steady uncontrolled and controlled (unsaturated, monodromy) cycles, S+1 boundaries."""
-    prop = precompute(model, S, control=True, path="full")
+    prop = precompute(model, S, control=True, path="full", scheme="paper")  # outputs at the S + 1 boundaries
     bnd = np.arange(S + 1) * 2 * np.pi / S
     Cmid = coupler_midpoint_operator(model, bnd)
     Ds = assemble(model, bnd, model.cfg.operation.crank_speed, damping="none").D_s

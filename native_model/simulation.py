@@ -1,17 +1,26 @@
-"""Time response over crank cycles: exact propagation of the piecewise-constant system.
+"""Time response over crank cycles: per-step affine maps of the periodic system.
 
-The cycle is cut into ``S`` subintervals with constant matrices (evaluated at each
-subinterval's mid-angle, sec. 2.2). Inside a subinterval the affine system
-``x' = Ssys x + A^-1 (Q + D v)`` is propagated exactly by the matrix exponential of the
-augmented matrix (no small-step integrator). The system is periodic: the per-subinterval
-propagators of one cycle are built once (:func:`precompute`) and reused for every cycle.
+The cycle is cut into ``S`` subintervals (sec. 2.2); the controller's gains are constant over
+each. Two time schemes give the step maps ``x_{k+1} = Phi_k x_k + g_k + G_k v``:
+
+* ``radau`` (default) — Radau IIA collocation of the time-varying second-order system
+  (:mod:`native_model.collocation`: order 5, L-stable), ``steps_per_subinterval`` steps per
+  subinterval; responses are sampled from the collocation polynomial at a fixed angular
+  resolution (default 1 degree), independent of the step;
+* ``paper`` — the paper's: matrices frozen at each subinterval's mid-angle and the affine
+  system ``x' = Ssys x + A^-1 (Q + D v)`` propagated exactly by the matrix exponential of the
+  augmented matrix (2nd order in the step); responses at the subinterval boundaries.
+
+The system is periodic: the step maps of one cycle are built once (:func:`precompute`) and
+reused for every cycle.
 
 Two paths:
 
 * ``full`` — the physical state ``x = {q', q}`` without truncation (the reference);
 * ``modal`` — the paper's truncated path: the retained complex modes only (5 modes = 10
   complex states in the example), diagonal modal equations (24), projected with the left
-  eigenvectors at each subinterval boundary ``z_{k+1} = W_{k+1} A_{k+1} X_k z_k``.
+  eigenvectors at each subinterval boundary ``z_{k+1} = W_{k+1} A_{k+1} X_k z_k``; the
+  diagonal modal equations are propagated exactly (the paper's scheme by construction).
 
 Control ``v_a = F z_c + v_2`` (sec. 3.2) enters continuously (the closed loop is propagated
 exactly). When the unsaturated voltage at a subinterval's start exceeds the actuator limit,
@@ -32,8 +41,12 @@ import numpy as np
 import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
-from native_model.assembly import LinkageModel, assemble, point_displacement
-from native_model.control import ModalController, design
+from native_model.assembly import (
+    LinkageModel, assemble, point_displacement, stiffness_damping_coefficient,
+)
+from native_model.collocation import RADAU_C, FactoredSteps, lagrange_weights, radau_maps
+from native_model.control import ModalController
+from native_model.control import design as design_controller
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, complex_modes, state_space
 
@@ -47,7 +60,15 @@ class CyclePropagators:
     loop (None without control). ``Fy`` (S, n_a, n), ``v2`` (S, n_a): the control law on
     the propagated state y (physical x or modal z). ``out_q`` (S+1, N, n) maps y at each
     subinterval *boundary* to q; ``out_dq`` likewise to q'. Boundary k sits at angle
-    ``k * 2 pi / S``; subinterval k spans boundaries k..k+1.
+    ``k * 2 pi / S``; step k spans boundaries k..k+1 (``subintervals`` counts the steps of
+    one cycle: ``steps_per_subinterval`` per control subinterval).
+
+    Dense output (``radau``): ``stage`` (S, 2, n, n), ``stage_g`` (S, 2, n), ``stage_G``
+    (S, 2, n, n_a) map the step start to the states at the first two stages (``stage_cl``,
+    ``stage_g_cl`` the closed loop's); the response is sampled at ``sample_step`` (the step
+    of each sample of one cycle) with Lagrange weights ``sample_weights`` (n_s, 4) on the
+    nodes (start, stage 1, stage 2, end). Without dense output (``paper``) every boundary is
+    a sample.
     """
 
     path: str
@@ -67,6 +88,33 @@ class CyclePropagators:
     controller: ModalController | None
     Ssys: np.ndarray
     Ainv_D: np.ndarray
+    scheme: str = "paper"
+    steps_per_subinterval: int = 1
+    stage: np.ndarray | None = None
+    stage_g: np.ndarray | None = None
+    stage_G: np.ndarray | None = None
+    stage_cl: np.ndarray | None = None
+    stage_g_cl: np.ndarray | None = None
+    sample_step: np.ndarray | None = None
+    sample_weights: np.ndarray | None = None
+
+    @property
+    def samples_per_cycle(self) -> int:
+        """Response samples per crank cycle."""
+        return self.subintervals if self.sample_step is None else len(self.sample_step)
+
+
+def map_cycle(prop: CyclePropagators, y: np.ndarray, controlled: bool = False,
+              homogeneous: bool = False) -> np.ndarray:
+    """The state one cycle after `y` by the explicit step maps (unsaturated loop; with
+    ``homogeneous`` without the load)."""
+    Phis = prop.Phi_cl if controlled else prop.Phi
+    gs = prop.g_cl if controlled else prop.gQ
+    for k in range(prop.subintervals):
+        if prop.project is not None and k > 0:
+            y = prop.project[k] @ y
+        y = Phis[k] @ y if homogeneous else Phis[k] @ y + gs[k]
+    return y if prop.project is None else prop.project[0] @ y
 
 
 def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
@@ -80,15 +128,42 @@ def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
     return E[:, :n, :n], E[:, :n, n:]
 
 
+#: Time schemes of :func:`precompute`.
+SCHEMES = ("radau", "paper")
+#: Default angular resolution of the dense output (degrees of crank angle).
+OUTPUT_RESOLUTION_DEG = 1.0
+
+
 def precompute(model: LinkageModel, subintervals: int | None = None, control: bool = False,
                path: str = "full", retained: int | None = None,
-               gains: tuple | None = None) -> CyclePropagators:
-    """Build the propagators of one crank cycle (see :class:`CyclePropagators`).
+               gains: tuple | None = None, scheme: str = "radau",
+               steps_per_subinterval: int = 1,
+               resolution_deg: float = OUTPUT_RESOLUTION_DEG,
+               design: tuple | None = None) -> CyclePropagators | FactoredCycle:
+    """Build the step maps of one crank cycle (see :class:`CyclePropagators`).
 
     ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
     ``v = Fx[k] x + v2[k]`` (arrays (S, n_a, 2N) and (S, n_a)) instead of designing one on
     this model: e.g. a controller designed on a coarser mesh, mapped onto this one
     (full path only).
+
+    Parameters
+    ----------
+    scheme : {"radau", "paper"}
+        Time scheme of the full path (module docstring); the modal path is always the paper's.
+    steps_per_subinterval : int
+        Radau steps per control subinterval.
+    resolution_deg : float
+        Angular spacing of the dense-output samples (Radau), degrees.
+    design : tuple or None
+        ``(modes, controller)`` of an earlier call with the same model and ``subintervals``
+        (e.g. ``(prop.modes, prop.controller)``): reused instead of designed again.
+
+    Returns
+    -------
+    CyclePropagators or FactoredCycle
+        The uncontrolled full path with the Radau scheme and sparse damping (``none``,
+        ``stiffness``) gets the factored steps; everything else explicit step maps.
     """
     cfg = model.cfg
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
@@ -96,41 +171,53 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         raise InputError(f"expected at least 4, got {S}", "subintervals")
     if path not in ("full", "modal"):
         raise InputError(f"expected modal or full, got {path!r}", "path")
+    if scheme not in SCHEMES:
+        raise InputError(f"expected one of {', '.join(SCHEMES)}, got {scheme!r}", "scheme")
+    m = int(steps_per_subinterval)
+    if m < 1:
+        raise InputError(f"expected a positive integer, got {m}", "steps_per_subinterval")
+    if not 0 < resolution_deg <= 90:
+        raise InputError(f"expected 0 < degrees <= 90, got {resolution_deg}", "resolution_deg")
     nr = cfg.control.retained_modes if retained is None else int(retained)
     if not 1 <= nr <= model.n_dof:
         raise InputError(f"retained modes must be within 1..{model.n_dof}, got {nr}")
     nc = cfg.control.controlled_modes
     if control and nc > nr:
         raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({nr})")
+    if path == "full" and scheme == "radau" and not control and cfg.model.damping != "modal":
+        return _factored_cycle(model, S * m, resolution_deg)
     w = cfg.operation.crank_speed
     dt = cfg.operation.period / S
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
-    cm = complex_modes(sys_mid) if ((control and gains is None) or path == "modal") else None
+    cm, ctrl = design if design is not None else (None, None)
+    if cm is None and ((control and gains is None) or path == "modal"):
+        cm = complex_modes(sys_mid)
     Ssys, f, Ainv_D = state_space(sys_mid)
     Ainv_Q = f[..., None]
     if gains is not None and (path != "full" or not control):
         raise InputError("gains need control=True and the full path")
-    ctrl = None
-    if control and gains is None:
-        ctrl = design(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
+    if control and gains is None and ctrl is None:
+        ctrl = design_controller(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
     N = model.n_dof
     if path == "full":
-        Phi_cl = g_cl = Fy = v2 = None
+        Fy = v2 = None
+        if control:
+            Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
+        if scheme == "radau":
+            return _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D)
+        Phi_cl = g_cl = None
         with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
             open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
             if control:
-                Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
                 closed = pool.submit(_augmented_expm, Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
                 Phi_cl, g = closed.result()
                 g_cl = g[:, :, 0]
             Phi, G = open_loop.result()
         gQ, GD = G[:, :, 0], G[:, :, 1:]
-        eye = np.eye(2 * N)
-        out_q = np.broadcast_to(eye[N:], (S + 1, N, 2 * N))
-        out_dq = np.broadcast_to(eye[:N], (S + 1, N, 2 * N))
+        out_q, out_dq = _physical_outputs(N, S)
         project = None
     else:
         if np.any(cm.n_pairs < nr):
@@ -158,14 +245,115 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         Xb = np.concatenate([Xr, Xr[:1]], axis=0)
         out_q, out_dq = Xb[:, N:, :], Xb[:, :N, :]
     return CyclePropagators(path, S, dt, Phi, gQ, GD, Phi_cl, g_cl, Fy, v2, project,
-                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D)
+                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D, scheme="paper" if path == "modal" else scheme)
+
+
+@dataclass(frozen=True)
+class FactoredCycle:
+    """Open-loop Radau steps of one cycle as banded LU factors (no dense step maps).
+
+    The propagator of the uncontrolled full path with sparse (``none`` or ``stiffness``)
+    damping: a step costs one banded solve, so a cycle costs O(N). Sampling as in
+    :class:`CyclePropagators` (``sample_step``, ``sample_weights``).
+    """
+
+    subintervals: int
+    dt: float
+    steps: FactoredSteps
+    n_dof: int
+    n_inputs: int
+    sample_step: np.ndarray
+    sample_weights: np.ndarray
+    path: str = "full"
+    scheme: str = "radau"
+    steps_per_subinterval: int = 1
+    modes: None = None
+    controller: None = None
+    Phi_cl: None = None
+
+    @property
+    def samples_per_cycle(self) -> int:
+        """Response samples per crank cycle."""
+        return len(self.sample_step)
+
+    def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
+        """The state one cycle after `x` (``homogeneous``: without the load)."""
+        for k in range(self.subintervals):
+            x, _ = self.steps.advance(k, x, homogeneous=homogeneous, stages=False)
+        return x
+
+
+def _sampling(n_steps: int, resolution_deg: float):
+    """Step of each dense-output sample of one cycle and its Lagrange weights."""
+    n_out = int(round(360.0 / resolution_deg))
+    pos = np.arange(n_out) * n_steps / n_out                 # sample position in steps
+    k = np.minimum(np.floor(pos + 1e-9).astype(int), n_steps - 1)
+    return k, lagrange_weights(np.clip(pos - k, 0.0, 1.0))
+
+
+def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float) -> FactoredCycle:
+    """:class:`FactoredCycle` of `model` with `n_steps` Radau steps per cycle."""
+    cfg = model.cfg
+    w = cfg.operation.crank_speed
+    h = cfg.operation.period / n_steps
+    N = model.n_dof
+    st = model.structure
+    beta = (stiffness_damping_coefficient(model, cfg.model.damping_ratio)
+            if cfg.model.damping == "stiffness" else 0.0)
+    ang = (w * (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h).ravel()
+    co = st.coefficients(st.motion(model.fourbar, ang, w), beta)
+    M, C, K = (st.matrix.values(co[k]).reshape(n_steps, 3, -1) for k in ("M", "C", "K"))
+    rows = np.repeat(np.arange(N), np.diff(st.matrix.indptr))
+    F = st.load.dense(co["P"])[..., 0].reshape(n_steps, 3, N)
+    B = -st.actuator.dense(co["D_a"]).reshape(n_steps, 3, N, -1)
+    steps = FactoredSteps.build(rows, st.matrix.indices, M, C, K, F, B, h)
+    k, wts = _sampling(n_steps, resolution_deg)
+    return FactoredCycle(n_steps, h, steps, N, B.shape[-1], k, wts)
+
+
+def _physical_outputs(N: int, steps: int):
+    """``out_q``, ``out_dq`` of the physical state ``x = {q', q}`` at every boundary."""
+    eye = np.eye(2 * N)
+    return (np.broadcast_to(eye[N:], (steps + 1, N, 2 * N)),
+            np.broadcast_to(eye[:N], (steps + 1, N, 2 * N)))
+
+
+def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D):
+    """Full-path propagators by Radau IIA collocation, ``m`` steps per subinterval."""
+    cfg = model.cfg
+    w = cfg.operation.crank_speed
+    n_steps = S * m
+    h = cfg.operation.period / n_steps
+    N = model.n_dof
+    t_stage = (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h
+    st = assemble(model, (w * t_stage).ravel(), w)
+    shp = (n_steps, 3)
+    M, C, K = (getattr(st, k).reshape(shp + (N, N)) for k in ("M", "C", "K"))
+    F = st.P.reshape(shp + (N,))
+    B = -st.D_a.reshape(shp + (N, -1))
+    op = radau_maps(M, C, K, F, B, h)
+    Phi_cl = g_cl = stage_cl = stage_g_cl = None
+    if Fy is not None:
+        Fy, v2 = np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0)
+        BF = B @ Fy[:, None]                                  # (n_steps, 3, N, 2N)
+        cl = radau_maps(M, C - BF[..., :N], K - BF[..., N:], F + (B @ v2[:, None, :, None])[..., 0], B, h)
+        Phi_cl, g_cl, stage_cl, stage_g_cl = cl.Phi, cl.g, cl.stage, cl.stage_g
+    k, wts = _sampling(n_steps, resolution_deg)
+    out_q, out_dq = _physical_outputs(N, n_steps)
+    return CyclePropagators("full", n_steps, h, op.Phi, op.g, op.G, Phi_cl, g_cl, Fy, v2, None,
+                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D, scheme="radau",
+                            steps_per_subinterval=m, stage=op.stage, stage_g=op.stage_g,
+                            stage_G=op.stage_G, stage_cl=stage_cl, stage_g_cl=stage_g_cl,
+                            sample_step=k, sample_weights=wts)
 
 
 @dataclass(frozen=True)
 class Response:
-    """Time series at subinterval boundaries: ``time`` (n,), ``crank_angle`` (n,), ``q``
-    (n, N), ``dq`` (n, N), ``voltages`` (n, n_a) applied at each boundary (held or
-    feedback value at that instant), ``saturated`` (n,) bool per subinterval start."""
+    """Time series at the response samples (subinterval boundaries, or the dense-output grid):
+    ``time`` (n,), ``crank_angle`` (n,), ``q`` (n, N), ``dq`` (n, N), ``voltages`` (n, n_a)
+    applied at each sample (held or feedback value at that instant), ``saturated`` (n,) bool,
+    true where the step holding the sample was propagated saturated. The last sample is the
+    end of the last cycle."""
 
     time: np.ndarray
     crank_angle: np.ndarray
@@ -175,7 +363,41 @@ class Response:
     saturated: np.ndarray
 
 
-def march(prop: CyclePropagators, cycles: int, limit: float | None = None,
+def _map_step(prop: CyclePropagators, limit: float | None, dense: bool):
+    """``step(k, y) -> (y_next, stage states or None, v, held)`` of explicit step maps.
+
+    Saturation is decided at the start of each gain subinterval (every
+    ``steps_per_subinterval`` steps) and the clipped voltage held over the whole subinterval,
+    so the saturating law does not change with the step.
+    """
+    controlled = prop.Phi_cl is not None
+    na = prop.GD.shape[-1]
+    m = prop.steps_per_subinterval
+    hold = {"v": None}
+
+    def step(k, y):
+        held, v = False, np.zeros(na)
+        if controlled:
+            if k % m == 0:
+                v = (prop.Fy[k] @ y).real + prop.v2[k]
+                hold["v"] = (np.clip(v, -limit, limit)
+                             if limit is not None and np.max(np.abs(v)) > limit else None)
+            held = hold["v"] is not None
+            v = hold["v"] if held else (prop.Fy[k] @ y).real + prop.v2[k]
+        closed = controlled and not held
+        if closed:
+            y_new = prop.Phi_cl[k] @ y + prop.g_cl[k]
+        else:
+            y_new = prop.Phi[k] @ y + prop.gQ[k] + prop.GD[k] @ v
+        st = None
+        if dense:
+            st = (prop.stage_cl[k] @ y + prop.stage_g_cl[k] if closed
+                  else prop.stage[k] @ y + prop.stage_g[k] + prop.stage_G[k] @ v)
+        return y_new, st, v, held
+    return step
+
+
+def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | None = None,
           y0: np.ndarray | None = None, progress=None) -> Response:
     """March `cycles` crank cycles from state `y0` (default zero elastic state at angle 0).
 
@@ -185,64 +407,77 @@ def march(prop: CyclePropagators, cycles: int, limit: float | None = None,
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = prop.subintervals
-    n = prop.Phi.shape[-1]
-    na = prop.GD.shape[-1]
+    factored = isinstance(prop, FactoredCycle)
     modal = prop.path == "modal"
-    dtype = complex if modal else float
-    N = prop.out_q.shape[1]
+    N = prop.n_dof if factored else prop.out_q.shape[1]
+    na = prop.n_inputs if factored else prop.GD.shape[-1]
+    n = 2 * N if factored else prop.Phi.shape[-1]
     if y0 is None:
-        y = np.zeros(n, dtype)
+        y = np.zeros(n, complex if modal else float)
     elif modal:
         cm = prop.modes
-        r = n
-        W0 = (np.swapaxes(cm.Xl[0, :, :r] / cm.a[0, None, :r], 0, 1) @ cm.A[0])
+        W0 = (np.swapaxes(cm.Xl[0, :, :n] / cm.a[0, None, :n], 0, 1) @ cm.A[0])
         y = W0 @ y0
     else:
         y = np.asarray(y0, float).copy()
-    total = cycles * S
-    qs = np.empty((total + 1, N))
-    dqs = np.empty((total + 1, N))
+    dense = prop.sample_step is not None
+    if factored:
+        def step(k, y):
+            y_new, st = prop.steps.advance(k, y)
+            return y_new, st, np.zeros(na), False
+    else:
+        step = _map_step(prop, limit, dense)
+    per = prop.samples_per_cycle
+    if dense:  # samples of each step: first sample index within the cycle, count
+        first = np.searchsorted(prop.sample_step, np.arange(S))
+        count = np.searchsorted(prop.sample_step, np.arange(S), side="right") - first
+    total = cycles * per
+    qs, dqs = np.empty((total + 1, N)), np.empty((total + 1, N))
     vs = np.zeros((total + 1, na))
     sat = np.zeros(total + 1, bool)
-    controlled = prop.Phi_cl is not None
+    controlled = getattr(prop, "Phi_cl", None) is not None
     for c in range(cycles):
         for k in range(S):
             i = c * S + k
             if modal and i > 0:
                 y = prop.project[k] @ y
-            qs[i] = (prop.out_q[k] @ y).real
-            dqs[i] = (prop.out_dq[k] @ y).real
-            if controlled:
-                v = (prop.Fy[k] @ y).real + prop.v2[k]
-                if limit is not None and np.max(np.abs(v)) > limit:
-                    v = np.clip(v, -limit, limit)
-                    sat[i] = True
-                    y = prop.Phi[k] @ y + prop.gQ[k] + prop.GD[k] @ v
-                else:
-                    y = prop.Phi_cl[k] @ y + prop.g_cl[k]
-                vs[i] = v
-            else:
-                y = prop.Phi[k] @ y + prop.gQ[k]
+            y_new, st, v, held = step(k, y)
+            if not dense:
+                qs[i] = (prop.out_q[k] @ y).real
+                dqs[i] = (prop.out_dq[k] @ y).real
+                vs[i], sat[i] = v, held
+            elif count[k]:
+                j = c * per + first[k] + np.arange(count[k])
+                x = prop.sample_weights[j - c * per] @ np.stack([y, st[0], st[1], y_new])
+                qs[j], dqs[j] = x[:, N:], x[:, :N]
+                sat[j] = held
+                vs[j] = v if (held or not controlled) else x @ prop.Fy[k].T + prop.v2[k]
+            y = y_new
             if not np.all(np.isfinite(y)):
                 raise NumericalError(f"state became non-finite at step {i}")
         if progress is not None:
             progress.update(1)
     if modal:
         y = prop.project[0] @ y
-    qs[total] = (prop.out_q[S] @ y).real
-    dqs[total] = (prop.out_dq[S] @ y).real
+    if factored:
+        qs[total], dqs[total] = y[N:], y[:N]
+    else:
+        qs[total] = (prop.out_q[S] @ y).real
+        dqs[total] = (prop.out_dq[S] @ y).real
     if controlled:
         vs[total] = (prop.Fy[0] @ y).real + prop.v2[0]
         if limit is not None:
             vs[total] = np.clip(vs[total], -limit, limit)
-    t = np.arange(total + 1) * prop.dt
-    ang = np.arange(total + 1) * 2 * np.pi / S
+    T = prop.dt * S
+    t = np.arange(total + 1) * T / per
+    ang = np.arange(total + 1) * 2 * np.pi / per
     return Response(t, ang, qs, dqs, vs, sat)
 
 
 @dataclass(frozen=True)
 class SteadyState:
-    """Periodic steady state of one cycle from the monodromy matrix."""
+    """Periodic steady state: the state at angle 0, the (dominant) Floquet multipliers, and
+    one cycle of response from that state."""
 
     y0: np.ndarray
     floquet: np.ndarray
@@ -254,8 +489,16 @@ class SteadyState:
         return float(np.max(np.abs(self.floquet)))
 
 
-def monodromy(prop: CyclePropagators, controlled: bool):
-    """One-cycle transition ``Phi`` and particular response ``y_p`` (from a zero start)."""
+def monodromy(prop: CyclePropagators | FactoredCycle, controlled: bool):
+    """One-cycle transition ``Phi`` and particular response ``y_p`` (from a zero start).
+
+    Dense; for a :class:`FactoredCycle` formed column by column (2N cycles: tests and small
+    meshes only, :func:`steady_state` does not need it).
+    """
+    if isinstance(prop, FactoredCycle):
+        n = 2 * prop.n_dof
+        Phi = np.stack([prop.cycle(e, homogeneous=True) for e in np.eye(n)], axis=1)
+        return Phi, prop.cycle(np.zeros(n))
     Phis = prop.Phi_cl if controlled else prop.Phi
     gs = prop.g_cl if controlled else prop.gQ
     n = Phis.shape[-1]
@@ -270,19 +513,91 @@ def monodromy(prop: CyclePropagators, controlled: bool):
     return Phi, yp
 
 
-def steady_state(prop: CyclePropagators, controlled: bool = False) -> SteadyState:
+#: Relative residual of the Newton-Krylov (GMRES) periodic solve: far below the time
+#: discretisation errors it serves (>= 1e-6 of the peak).
+SHOOTING_RTOL = 1e-10
+#: Largest Krylov dimension of the periodic solve (one cycle of stepping per dimension).
+SHOOTING_MAX_DIM = 200
+
+
+def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
+                    max_dim: int = SHOOTING_MAX_DIM):
+    """Solve ``(I - Phi) y0 = y_p`` by GMRES on the Arnoldi basis of ``Phi``; Ritz values.
+
+    ``apply_Phi(y)`` is one cycle of homogeneous stepping. Because the Krylov spaces of
+    ``Phi`` and ``I - Phi`` coincide, one Arnoldi process gives both the periodic state (GMRES:
+    ``(I - Phi) V_m = V_{m+1} (I - H_m)``) and the dominant Floquet multipliers (the Ritz
+    values, eigenvalues of the square ``H_m``), with no extra cycle.
+
+    Returns
+    -------
+    y0 : ndarray
+    ritz : ndarray
+        Eigenvalues of ``H_m``: the dominant multipliers (the damped ones are not resolved).
+    dim : int
+        Krylov dimension used (cycles of stepping).
+
+    Raises
+    ------
+    NumericalError
+        If the relative residual does not reach `rtol` within `max_dim`.
+    """
+    n = yp.shape[0]
+    beta = np.linalg.norm(yp)
+    if beta == 0.0:
+        return np.zeros_like(yp), np.zeros(1), 0
+    m = min(max_dim, n)
+    V = np.zeros((m + 1, n))
+    H = np.zeros((m + 1, m))
+    V[0] = yp / beta
+    res = 1.0
+    for j in range(m):
+        w = apply_Phi(V[j])
+        for _ in range(2):                      # modified Gram-Schmidt, twice (re-orthogonalised)
+            for i in range(j + 1):
+                c = V[i] @ w
+                H[i, j] += c
+                w -= c * V[i]
+        H[j + 1, j] = np.linalg.norm(w)
+        G = np.eye(j + 2, j + 1) - H[:j + 2, :j + 1]
+        rhs = np.zeros(j + 2)
+        rhs[0] = beta
+        y, *_ = np.linalg.lstsq(G, rhs, rcond=None)
+        res = np.linalg.norm(rhs - G @ y) / beta
+        if res <= rtol or H[j + 1, j] <= 1e-14 * beta:
+            return V[:j + 1].T @ y, np.linalg.eigvals(H[:j + 1, :j + 1]), j + 1
+        V[j + 1] = w / H[j + 1, j]
+    raise NumericalError(f"periodic solve (GMRES) did not converge: relative residual {res:.2e} "
+                         f"after {m} cycles")
+
+
+def steady_state(prop: CyclePropagators | FactoredCycle, controlled: bool = False) -> SteadyState:
     """Periodic steady state ``y0 = (I - Phi)^-1 y_p`` and the Floquet multipliers.
 
-    The controlled steady state is the unsaturated closed loop's.
+    The full path: by Newton-Krylov shooting (:func:`krylov_periodic`, one cycle of stepping
+    per Krylov vector, no monodromy matrix) with the dominant multipliers as the Ritz values of
+    the same Arnoldi basis. The modal path (small, complex): from the dense monodromy matrix
+    (all multipliers). The controlled steady state is the unsaturated closed loop's.
     """
     if controlled and prop.Phi_cl is None:
         raise InputError("steady_state(controlled=True) needs propagators built with control")
-    Phi, yp = monodromy(prop, controlled)
-    mu = np.linalg.eigvals(Phi)
+    if prop.path == "modal":
+        Phi, yp = monodromy(prop, controlled)
+        mu = np.linalg.eigvals(Phi)
+    else:
+        if isinstance(prop, FactoredCycle):
+            def cycle(y, homogeneous=False):
+                return prop.cycle(y, homogeneous)
+        else:
+            def cycle(y, homogeneous=False):
+                return map_cycle(prop, y, controlled, homogeneous)
+        n = prop.Phi.shape[-1] if not isinstance(prop, FactoredCycle) else 2 * prop.n_dof
+        y0, mu, _ = krylov_periodic(lambda y: cycle(y, True), cycle(np.zeros(n)))
     if np.max(np.abs(mu)) >= 1.0:
         raise NumericalError(f"the {'closed' if controlled else 'open'} loop is unstable: "
                              f"largest Floquet multiplier |mu| = {np.max(np.abs(mu)):.6f}")
-    y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
+    if prop.path == "modal":
+        y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
     resp = _one_cycle_from(prop, y0, controlled)
     return SteadyState(y0, mu, resp)
 
@@ -298,8 +613,10 @@ def _one_cycle_from(prop, y0, controlled):
     return march(p, 1, None, y0=x0)
 
 
-def without_control(prop: CyclePropagators) -> CyclePropagators:
+def without_control(prop: CyclePropagators | FactoredCycle):
     """The same propagators with the control law removed (the open loop)."""
+    if isinstance(prop, FactoredCycle):
+        return prop
     return replace(prop, Phi_cl=None, g_cl=None, Fy=None, v2=None)
 
 

@@ -14,7 +14,7 @@ reachable: the saturating loop is then marched on until one cycle repeats the pr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config
 from native_model.simulation import (
-    CyclePropagators, Response, closed_loop_poles, coupler_midpoint_operator, march,
+    SCHEMES, CyclePropagators, Response, closed_loop_poles, coupler_midpoint_operator, march,
     precompute, steady_state, without_control,
 )
 
@@ -47,12 +47,13 @@ class CaseResult:
 
 @dataclass(frozen=True)
 class Study:
-    """The cases of one study, its settings, the model and the one-cycle propagators."""
+    """The cases of one study, its settings, the model and each case's one-cycle propagators
+    (case name -> propagators)."""
 
     cases: dict
     settings: dict
     model: LinkageModel
-    propagators: CyclePropagators
+    propagators: dict
 
 
 def _per_actuator(cfg: Config, v: np.ndarray) -> dict:
@@ -91,15 +92,15 @@ def saturated_steady_cycle(prop: CyclePropagators, resp: Response, Cmid: np.ndar
                            limit: float) -> tuple[np.ndarray, int]:
     """March a saturating closed loop on from the end of `resp` until one cycle repeats the
     previous one (to :data:`STEADY_CHANGE` of its peak); return that cycle's coupler
-    midpoint (S + 1 boundaries) and the number of extra cycles.
+    midpoint (at its samples, last = first) and the number of extra cycles.
 
     Raises
     ------
     NumericalError
         If no periodic cycle is reached within :data:`STEADY_MAX_CYCLES`.
     """
-    S = prop.subintervals
-    k = np.arange(S + 1) % S
+    per = prop.samples_per_cycle
+    k = np.arange(per + 1) % per
     y = np.concatenate([resp.dq[-1], resp.q[-1]])
     prev = None
     for n in range(1, STEADY_MAX_CYCLES + 1):
@@ -112,18 +113,131 @@ def saturated_steady_cycle(prop: CyclePropagators, resp: Response, Cmid: np.ndar
     raise NumericalError(f"the saturating closed loop reached no periodic cycle in {STEADY_MAX_CYCLES} cycles")
 
 
+#: Default tolerance of the automatic step choice: the time-discretisation error estimate of
+#: the coupler midpoint (transient and steady cycle) relative to the peak of the marched response.
+DEFAULT_TOLERANCE = 1e-3
+#: Radau steps per cycle of the first uncontrolled try of the automatic choice (doubled until
+#: the estimate meets the tolerance).
+AUTO_FIRST_STEPS = 45
+#: Most doublings of the automatic choice.
+AUTO_MAX_DOUBLINGS = 6
+
+
+@dataclass(frozen=True)
+class _Run:
+    """One case at one step size: its propagators, responses and sampled outputs."""
+
+    prop: object
+    resp: Response
+    mid: np.ndarray
+    vs: np.ndarray
+    ss: object
+    smid: np.ndarray
+
+
+def _outputs(model: LinkageModel, cfg: Config, per: int):
+    """Coupler-midpoint and sensor operators at the `per` sample angles of one cycle."""
+    angles = np.arange(per) * 2 * np.pi / per
+    return (coupler_midpoint_operator(model, angles),
+            assemble(model, angles, cfg.operation.crank_speed, damping="none").D_s)
+
+
+def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
+    """March from rest (saturating if controlled); the steady cycle is added by :func:`_with_steady`."""
+    limit = cfg.control.actuator_limit_V
+    p = prop if on else without_control(prop)
+    resp = march(p, cycles, limit if on else None)
+    per = p.samples_per_cycle
+    Cmid, Ds = _outputs(model, cfg, per)
+    k = np.arange(resp.q.shape[0]) % per            # the system is periodic in the angle
+    mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
+    vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
+    return _Run(p, resp, mid, vs, None, None)
+
+
+def _with_steady(model, cfg, run: _Run, on: bool) -> _Run:
+    """`run` with its (unsaturated) periodic steady state and that cycle's coupler midpoint."""
+    ss = steady_state(run.prop, controlled=on)
+    per = run.prop.samples_per_cycle
+    Cmid = _outputs(model, cfg, per)[0]
+    smid = np.einsum("nij,nj->ni", Cmid[np.arange(per + 1) % per], ss.response.q)
+    return replace(run, ss=ss, smid=smid)
+
+
+def _difference(fine: _Run, coarse: _Run, on: bool) -> dict:
+    """Step-doubling estimate: the fine run's difference to the coarse run (half the steps),
+    relative to the fine run's peak coupler-midpoint displacement, on the coarse run's samples."""
+    stride = (fine.mid.shape[0] - 1) // (coarse.mid.shape[0] - 1)
+    peak = np.max(np.abs(fine.mid))
+    out = {"transient": float(np.max(np.abs(fine.mid[::stride] - coarse.mid)) / peak)}
+    if fine.smid is not None:
+        out["steady"] = float(np.max(np.abs(fine.smid[::stride] - coarse.smid)) / peak)
+    if on:
+        vpk = max(np.max(np.abs(fine.resp.voltages)), 1e-300)
+        out["voltages"] = float(np.max(np.abs(fine.resp.voltages[::stride] - coarse.resp.voltages)) / vpk)
+    return out
+
+
+def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
+                    subintervals: int | None, tolerance: float):
+    """Run a case at two step sizes (half and full): ``(fine run, estimate)``.
+
+    Adaptive (Radau, full path, no given `subintervals`): the steps are doubled until the
+    transient's estimate meets `tolerance` (controlled: steps per gain subinterval 1, 2, 4,
+    ...; the gains are designed once); the steady cycles are solved for the last two.
+    """
+    S_ctrl = cfg.simulation.subintervals if subintervals is None else int(subintervals)
+    radau = scheme == "radau" and path == "full"
+    adaptive = radau and subintervals is None
+    design = None
+
+    def build(level):
+        if radau and on:
+            return precompute(model, S_ctrl, control=True, steps_per_subinterval=2 ** level,
+                              design=design)
+        if radau:
+            n = AUTO_FIRST_STEPS * 2 ** level if subintervals is None else S_ctrl // 2 * 2 ** level
+            return precompute(model, n, scheme="radau")
+        return precompute(model, S_ctrl // 2 * 2 ** level, control=on, path=path, scheme=scheme)
+
+    first = build(0)
+    if radau and on:
+        design = (first.modes, first.controller)
+    coarse = _run_case(model, cfg, first, on, cycles)
+    for level in range(1, (AUTO_MAX_DOUBLINGS if adaptive else 1) + 1):
+        fine = _run_case(model, cfg, build(level), on, cycles)
+        if _difference(fine, coarse, on)["transient"] <= tolerance:
+            break
+        coarse = fine
+    fine, coarse = _with_steady(model, cfg, fine, on), _with_steady(model, cfg, coarse, on)
+    est = _difference(fine, coarse, on)
+    est["meets_tolerance"] = bool(max(est.values()) <= tolerance)
+    return fine, est
+
+
 def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
               subintervals: int | None = None, path: str = "full", mesh="paper",
-              progress=None) -> Study:
+              progress=None, scheme: str = "radau", tolerance: float = DEFAULT_TOLERANCE) -> Study:
     """Run the uncontrolled and/or controlled case of the paper's example.
+
+    Every case is run at two step sizes; the reported one is the finer, with the difference
+    of the two as its time-discretisation error estimate (``metrics["time_error_estimate"]``,
+    relative to the peak of the marched response; a bound on the finer run's error in the asymptotic range,
+    where that error is ``2^-p`` of it, ``p`` the order: 5 Radau, 2 paper).
 
     Parameters
     ----------
     control : {"off", "on", "both"}
     cycles, subintervals : int or None
-        Defaults from ``cfg.simulation``.
+        Defaults from ``cfg.simulation``. With the Radau scheme and no `subintervals`, the
+        uncontrolled steps per cycle (and the controlled steps per gain subinterval) are
+        doubled until the estimate meets `tolerance`; with `subintervals` given (uncontrolled)
+        the steps are ``subintervals/2`` and ``subintervals``.
     path : {"full", "modal"}
-        Full-state reference or the paper's truncated modal path.
+        Full-state reference or the paper's truncated modal path (always the paper scheme).
+    scheme : {"radau", "paper"}
+    tolerance : float
+        Target of the automatic step choice.
     progress : callable or None
         ``progress(total_cycles)`` returns an object with ``update(n)`` and ``close()``.
     """
@@ -132,52 +246,58 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     cycles = cfg.simulation.cycles if cycles is None else int(cycles)
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
-    S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     if cfg.model.geometric_stiffness == "dynamic":
         raise InputError("'dynamic' iterates the response's own axial strains, which only the cross-check "
                          "does; the study takes 'none' or 'quasi_static'", "model.geometric_stiffness")
+    if scheme not in SCHEMES:
+        raise InputError(f"expected one of {', '.join(SCHEMES)}, got {scheme!r}", "scheme")
+    if not tolerance > 0:
+        raise InputError(f"expected a positive number, got {tolerance}", "tolerance")
+    if subintervals is not None and int(subintervals) < 8:
+        raise InputError(f"expected at least 8, got {subintervals}", "subintervals")
+    scheme = "paper" if path == "modal" else scheme
     model = build_model(cfg, mesh)
     names = [n for n, on in (("uncontrolled", control != "on"), ("controlled", control != "off")) if on]
-    prop = precompute(model, S, control="controlled" in names, path=path)
     limit = cfg.control.actuator_limit_V
-    angles = np.arange(S) * 2 * np.pi / S
-    Cmid = coupler_midpoint_operator(model, angles)
-    Ds = assemble(model, angles, cfg.operation.crank_speed, damping="none").D_s
-    T = cfg.operation.period
-    cycle_time = np.arange(S + 1) * T / S            # the S + 1 boundaries of a steady cycle
     bar = progress(cycles * len(names)) if progress else None
-    cases = {}
+    cases, props = {}, {}
     for name in names:
         on = name == "controlled"
-        p = prop if on else without_control(prop)
-        resp = march(p, cycles, limit if on else None, progress=bar)
-        ss = steady_state(p, controlled=on)
-        k = np.arange(resp.q.shape[0]) % S            # the system is periodic in the angle
-        ks = np.arange(S + 1) % S
-        mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
-        vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
-        smid = np.einsum("nij,nj->ni", Cmid[ks], ss.response.q)
+        run, est = _converged_case(model, cfg, on, cycles, scheme, path, subintervals, tolerance)
+        if bar is not None:
+            bar.update(cycles)
+        p, resp, ss = run.prop, run.resp, run.ss
+        props[name] = p
+        per = p.samples_per_cycle
+        smid = run.smid
+        T = cfg.operation.period
+        cycle_time = np.arange(per + 1) * T / per      # the samples of a steady cycle (last = first)
         m = {"floquet_max_abs": ss.floquet_max_abs,
-             "last_cycle": cycle_metrics(resp.time, mid, T).as_dict(),
-             "monodromy_steady": cycle_metrics(cycle_time, smid, T).as_dict()}
+             "last_cycle": cycle_metrics(resp.time, run.mid, T).as_dict(),
+             "periodic_steady": cycle_metrics(cycle_time, smid, T).as_dict(),
+             "steps_per_cycle": p.subintervals,
+             "time_error_estimate": est}
         if on:
-            m.update(_control_metrics(cfg, prop, resp, ss.response.voltages))
+            m.update(_control_metrics(cfg, p, resp, ss.response.voltages))
             if m["steady_state_saturates"]:
+                Cmid = _outputs(model, cfg, per)[0]
                 scyc, n_more = saturated_steady_cycle(p, resp, Cmid, limit)
                 m["steady_source"] = (f"marched to a periodic cycle ({cycles + n_more} cycles in all): the "
                                       "unsaturated periodic loop exceeds the actuator limit")
                 m["steady_cycles_needed"] = cycles + n_more
                 smid = scyc
             else:
-                m["steady_source"] = "monodromy (unsaturated closed loop)"
+                m["steady_source"] = "periodic solve (unsaturated closed loop)"
         else:
-            m.update({"steady_source": "monodromy", "max_abs_voltage_V": _per_actuator(cfg, resp.voltages),
+            m.update({"steady_source": "periodic solve", "max_abs_voltage_V": _per_actuator(cfg, resp.voltages),
                       "saturated_fraction": 0.0})
         m.update(cycle_metrics(cycle_time, smid, T).as_dict())
-        cases[name] = CaseResult(name, resp, mid, vs, smid, m)
+        cases[name] = CaseResult(name, resp, run.mid, run.vs, smid, m)
     if bar is not None:
         bar.close()
-    settings = {"cycles": cycles, "subintervals": S, "path": path, "mesh": str(mesh), "dof": model.n_dof,
+    settings = {"cycles": cycles, "subintervals": cfg.simulation.subintervals if subintervals is None else int(subintervals),
+                "scheme": scheme, "tolerance": tolerance,
+                "path": path, "mesh": str(mesh), "dof": model.n_dof,
                 "crank_speed_rpm": cfg.operation.crank_speed_rpm, "damping_model": cfg.model.damping,
                 "damping_ratio": cfg.model.damping_ratio, "geometric_stiffness": cfg.model.geometric_stiffness,
                 "retained_modes": cfg.control.retained_modes,
@@ -185,4 +305,4 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
                 "target_damping_ratio": cfg.control.target_damping_ratio,
                 "reference_fraction": cfg.control.reference_fraction, "actuator_limit_V": limit,
                 "start": "zero elastic state at crank angle 0, crank at speed"}
-    return Study(cases, settings, model, prop)
+    return Study(cases, settings, model, props)

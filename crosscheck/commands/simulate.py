@@ -29,6 +29,11 @@ def add_parser(sub) -> None:
     p.add_argument("--subintervals", type=int, default=None, help="constant-matrix subintervals per cycle")
     p.add_argument("--path", choices=("modal", "full"), default="full",
                    help="full state (reference) or the paper's truncated modal path")
+    p.add_argument("--scheme", choices=("radau", "paper"), default="radau",
+                   help="time scheme: Radau IIA collocation (default) or the paper's frozen-midpoint "
+                        "exponential (the modal path is always the paper's)")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="time-error target of the automatic step choice (default 1e-3 of the peak)")
     add_mesh_option(p)
     p.add_argument("--solver", choices=("native", "exudyn"), default="native")
     p.add_argument("--steps-per-cycle", type=int, default=2000, help="Exudyn time steps per cycle")
@@ -51,7 +56,11 @@ def native_outputs(cfg, args, progress):
     from native_model.study import run_study
     from crosscheck import figures as figs
 
-    st = run_study(cfg, args.control, args.cycles, args.subintervals, args.path, args.mesh, progress)
+    from native_model.study import DEFAULT_TOLERANCE
+
+    tol = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
+    st = run_study(cfg, args.control, args.cycles, args.subintervals, args.path, args.mesh, progress,
+                   scheme=args.scheme, tolerance=tol)
     results = {"solver": "native", "settings": st.settings,
                **{name: c.metrics for name, c in st.cases.items()}}
     if "controlled" in st.cases:
@@ -78,7 +87,7 @@ def native_outputs(cfg, args, progress):
         t = any_case.response.time
         made = [figs.fig3_response(t, unc.coupler_mid if unc else None, con.coupler_mid if con else None,
                                    out / "fig3_response.png",
-                                   f"coupler midpoint, {cfg.operation.crank_speed_rpm:g} rpm, native {args.path}")]
+                                   f"coupler midpoint, {cfg.operation.crank_speed_rpm:g} rpm, native {args.path}, {st.settings['scheme']}")]
         if con is not None:
             made.append(figs.fig4_voltages(t, con.response.voltages, [p.link for p in cfg.actuators],
                                            cfg.control.actuator_limit_V, out / "fig4_voltages.png"))

@@ -23,8 +23,8 @@ def prop_full(model):
 
 def test_truncated_path_approaches_full_path(model):
     """The modal path's error against the full path falls as modes are retained, and with
-    all N modes retained the two paths agree to round-off."""
-    full = march(precompute(model, 120, path="full"), 2).q
+    all N modes retained the two paths agree to round-off (both with the paper's scheme)."""
+    full = march(precompute(model, 120, path="full", scheme="paper"), 2).q
     errs = []
     for nr in (5, 15, 20, model.n_dof):  # measured 0.26, 0.18, 0.09, 2e-9 (coupler midpoint ~ same)
         q = march(precompute(model, 120, path="modal", retained=nr), 2).q
@@ -46,7 +46,8 @@ def test_results_converge_as_subintervals_double(model):
     5760 -> 11520 change is below 0.3 % of the peak (measured 0.16 %).
     """
     i = [model.mesh.dof("coupler.n2.X"), model.mesh.dof("coupler.n2.Y")]
-    q = {S: march(precompute(model, S, path="full"), 1).q[:: S // 360][:, i] for S in (2880, 5760, 11520)}
+    q = {S: march(precompute(model, S, path="full", scheme="paper"), 1).q[:: S // 360][:, i]
+         for S in (2880, 5760, 11520)}
     peak = np.max(np.abs(q[11520]))
     d1 = np.max(np.abs(q[2880] - q[5760])) / peak
     d2 = np.max(np.abs(q[5760] - q[11520])) / peak
@@ -61,7 +62,7 @@ def test_marched_response_converges_to_monodromy_steady_state(prop_full):
     ss = steady_state(p)
     n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
     r = march(p, n)
-    S = p.subintervals
+    S = p.samples_per_cycle
     last = r.q[-S - 1:]
     assert np.allclose(last, ss.response.q, rtol=0, atol=1e-9 * np.abs(ss.response.q).max())
 
@@ -76,7 +77,7 @@ def test_marched_closed_loop_converges_to_its_monodromy_steady_state(prop_full):
     ss = steady_state(prop_full, controlled=True)
     n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
     r = march(prop_full, n)  # no limit: the unsaturated loop
-    S = prop_full.subintervals
+    S = prop_full.samples_per_cycle
     peak = np.abs(ss.response.q).max()
     assert np.max(np.abs(r.q[-S - 1:] - ss.response.q)) <= 1e-9 * peak
     assert ss.floquet_max_abs < steady_state(replace(prop_full, Phi_cl=None)).floquet_max_abs
@@ -166,7 +167,7 @@ def test_saturating_loop_steady_cycle_repeats(model, prop_full, paper_cfg):
     from native_model.simulation import coupler_midpoint_operator
     from native_model.study import STEADY_CHANGE, saturated_steady_cycle
     lim = paper_cfg.control.actuator_limit_V
-    S = prop_full.subintervals
+    S = prop_full.samples_per_cycle
     Cmid = coupler_midpoint_operator(model, np.arange(S) * 2 * np.pi / S)
     r = march(prop_full, 2, lim)
     cyc, n = saturated_steady_cycle(prop_full, r, Cmid, lim)

@@ -1,0 +1,155 @@
+"""Radau IIA collocation on the second-order form: order, dense output, periodic and limit cases.
+
+External truths: a manufactured solution of a time-varying system (the load is computed
+from a chosen q(t)), the classical order 5 of 3-stage Radau IIA at the step points and order
+4 (= s + 1) of its collocation polynomial between them, the decay of the transient at the
+rate of the largest Floquet multiplier, and the quasi-static limit of slow crank speeds.
+"""
+
+import numpy as np
+import pytest
+
+from native_model.assembly import assemble, build_model
+from native_model.collocation import RADAU_C, RADAU_ORDER, lagrange_weights, radau_maps
+from native_model.parameters import with_overrides
+from native_model.simulation import (
+    FactoredCycle, coupler_midpoint_operator, march, monodromy, precompute, steady_state,
+)
+
+
+def _manufactured(t):
+    """M, C, K, B (time-varying, 2 DOF, one input) and the exact q, q', q''."""
+    t = np.asarray(t, float)
+    z = np.zeros_like(t)
+    M = np.stack([np.stack([2 + np.sin(t), 0.3 + z], -1), np.stack([0.3 + z, 1.5 + 0.5 * np.cos(t)], -1)], -2)
+    C = np.stack([np.stack([0.4 + z, 0.1 * np.sin(t)], -1), np.stack([-0.1 * np.sin(t), 0.3 + z], -1)], -2)
+    K = np.stack([np.stack([50 + 10 * np.sin(2 * t), -5 + z], -1), np.stack([-5 + z, 80 + 5 * np.cos(t)], -1)], -2)
+    B = np.stack([1.0 + z, t], -1)[..., None]
+    q = np.stack([np.sin(3 * t) + 0.5 * np.cos(t), np.cos(2 * t) - 0.2 * np.sin(5 * t)], -1)
+    dq = np.stack([3 * np.cos(3 * t) - 0.5 * np.sin(t), -2 * np.sin(2 * t) - np.cos(5 * t)], -1)
+    ddq = np.stack([-9 * np.sin(3 * t) - 0.5 * np.cos(t), -4 * np.cos(2 * t) + 5 * np.sin(5 * t)], -1)
+    return M, C, K, B, q, dq, ddq
+
+
+def _manufactured_errors(n, T=2.0, v=0.7):
+    """Errors at t = T (state) and at the step midpoints (dense output) with n steps."""
+    h = T / n
+    ts = (np.arange(n)[:, None] + RADAU_C[None, :]) * h
+    M, C, K, B, q, dq, ddq = _manufactured(ts)
+    F = (M @ ddq[..., None] + C @ dq[..., None] + K @ q[..., None])[..., 0] - B[..., 0] * v
+    maps = radau_maps(M, C, K, F, B, h)
+    _, _, _, _, q0, dq0, _ = _manufactured(np.array([0.0]))
+    x = np.concatenate([dq0[0], q0[0]])
+    w = lagrange_weights(np.array([0.5]))[0]
+    dense_err = 0.0
+    for k in range(n):
+        st = maps.stage[k] @ x + maps.stage_g[k] + maps.stage_G[k] @ [v]
+        xn = maps.Phi[k] @ x + maps.g[k] + maps.G[k] @ [v]
+        xm = w @ np.stack([x, st[0], st[1], xn])
+        _, _, _, _, qm, dqm, _ = _manufactured(np.array([(k + 0.5) * h]))
+        dense_err = max(dense_err, np.max(np.abs(xm - np.concatenate([dqm[0], qm[0]]))))
+        x = xn
+    _, _, _, _, qT, dqT, _ = _manufactured(np.array([T]))
+    return np.max(np.abs(x - np.concatenate([dqT[0], qT[0]]))), dense_err
+
+
+def test_manufactured_solution_converges_at_order_five():
+    """Fitted order of the end-point error 5 (Radau IIA, s = 3: 2s - 1), of the dense output
+    between step points 4 (the collocation polynomial, s + 1). Tolerances: +-0.4 on the
+    fitted slopes (measured 5.0 and 4.0 over these step counts)."""
+    ns = np.array([10, 20, 40, 80])
+    errs = np.array([_manufactured_errors(n) for n in ns])
+    end_rate = -np.polyfit(np.log(ns), np.log(errs[:, 0]), 1)[0]
+    dense_rate = -np.polyfit(np.log(ns), np.log(errs[:, 1]), 1)[0]
+    assert end_rate == pytest.approx(RADAU_ORDER, abs=0.4), errs
+    assert dense_rate == pytest.approx(4.0, abs=0.4), errs
+
+
+def test_manufactured_check_sees_a_wrong_coefficient():
+    """A perturbed Radau weight (the check's deliberate defect) drops the order to 1."""
+    import native_model.collocation as col
+    good = col.RADAU_A.copy()
+    try:
+        col.RADAU_A[2, 2] += 1e-3
+        col._A2[:] = col.RADAU_A @ col.RADAU_A
+        e = [_manufactured_errors(n)[0] for n in (20, 40)]
+    finally:
+        col.RADAU_A[:] = good
+        col._A2[:] = good @ good
+    assert np.log2(e[0] / e[1]) < 2.0
+
+
+@pytest.fixture(scope="module")
+def stiff_cfg(paper_cfg):
+    """Stiffness-proportional damping: sparse, so the uncontrolled path has factored steps."""
+    return with_overrides(paper_cfg, model={"damping": "stiffness"})
+
+
+def _steady_mid(model, S):
+    ss = steady_state(precompute(model, S))
+    C = coupler_midpoint_operator(model, np.arange(360) * 2 * np.pi / 360)
+    return np.einsum("nij,nj->ni", C, ss.response.q[:360])
+
+
+def test_linkage_steady_state_converges_at_order_five(stiff_cfg):
+    """Paper mesh, 398 rpm: the steady coupler-midpoint error against S = 480 steps, fitted over
+    S = 60..120 steps per cycle, has slope 5 (measured 4.8: 5.0e-3, 7.7e-4, 1.9e-4 of the peak).
+    Tolerance 0.5: the first point is at the edge of the asymptotic range (the first modes have
+    omega h ~ 0.5 at S = 60)."""
+    model = build_model(stiff_cfg)
+    ref = _steady_mid(model, 480)
+    Ss = np.array([60, 90, 120])
+    err = [np.max(np.abs(_steady_mid(model, S) - ref)) / np.max(np.abs(ref)) for S in Ss]
+    rate = -np.polyfit(np.log(Ss), np.log(err), 1)[0]
+    assert rate == pytest.approx(RADAU_ORDER, abs=0.5), err
+
+
+def test_march_from_rest_reaches_the_periodic_solution(stiff_cfg):
+    """The transient from rest decays like |mu_max|^n: after n cycles with |mu_max|^n < 1e-9 the
+    marched cycle equals the Newton-Krylov periodic cycle (independent computations: marching
+    vs. GMRES shooting) to 1e-8 of the peak."""
+    model = build_model(stiff_cfg)
+    p = precompute(model, 90)
+    assert isinstance(p, FactoredCycle)
+    ss = steady_state(p)
+    n = int(np.ceil(np.log(1e-9) / np.log(ss.floquet_max_abs)))
+    r = march(p, n)
+    per = p.samples_per_cycle
+    assert np.allclose(r.q[-per - 1:], ss.response.q, rtol=0, atol=1e-8 * np.abs(ss.response.q).max())
+
+
+def test_shooting_multipliers_and_state_match_dense_monodromy(stiff_cfg):
+    """The Ritz values of the shooting's Arnoldi basis contain the dominant Floquet multiplier of
+    the dense monodromy matrix (to 1e-6), and the periodic state is its fixed point."""
+    model = build_model(stiff_cfg)
+    p = precompute(model, 45)
+    ss = steady_state(p)
+    Phi, yp = monodromy(p, False)
+    mu = np.linalg.eigvals(Phi)
+    assert ss.floquet_max_abs == pytest.approx(np.max(np.abs(mu)), rel=1e-6)
+    assert np.allclose(Phi @ ss.y0 + yp, ss.y0, rtol=0, atol=1e-8 * np.abs(ss.y0).max())
+
+
+def test_factored_and_explicit_maps_agree(stiff_cfg):
+    """The banded-LU steps and the dense step maps solve the same stage equations: the same
+    steady cycle to 1e-8 (round-off of the stiff stage systems, measured 1e-10)."""
+    model = build_model(stiff_cfg)
+    a = steady_state(precompute(model, 60))
+    b = steady_state(precompute(model, 60, control=True), controlled=False)
+    assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-8 * np.abs(b.response.q).max())
+
+
+def test_zero_speed_limit_is_quasi_static(stiff_cfg):
+    """As the crank slows the steady response tends to the quasi-static q = K^-1 P at each angle.
+    The dynamic part is first order in speed (damping force 2 zeta Omega/omega_1 of the elastic
+    one) plus second order (inertia): measured 1.7e-3, 5.7e-4, 2.2e-4 of the peak at 1/8, 1/16,
+    1/32 of 398 rpm. Asserted: each halving cuts it by at least 40 %, and below 4e-4 at 1/32."""
+    d = []
+    for f in (8, 16, 32):
+        cfg = with_overrides(stiff_cfg, operation={"crank_speed_rpm": 398.0 / f})
+        model = build_model(cfg)
+        q = steady_state(precompute(model, 90)).response.q[:360]
+        s = assemble(model, np.arange(360) * 2 * np.pi / 360, cfg.operation.crank_speed)
+        qs = np.linalg.solve(s.K, s.P[..., None])[..., 0]
+        d.append(np.max(np.abs(q - qs)) / np.max(np.abs(qs)))
+    assert d[1] < 0.6 * d[0] and d[2] < 0.6 * d[1] and d[2] < 4e-4, d
