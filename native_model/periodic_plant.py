@@ -65,7 +65,7 @@ class HeldInputMaps:
 
 def held_input_maps(model: LinkageModel, subintervals: int) -> HeldInputMaps:
     """The held-input maps of one cycle of the full physical state (no truncation)."""
-    p = precompute(model, subintervals, control=False, path="full")
+    p = precompute(model, subintervals, control=False, path="full", explicit_maps=True)
     return HeldInputMaps(np.asarray(p.Phi), np.asarray(p.gQ), np.asarray(p.GD), float(p.dt))
 
 

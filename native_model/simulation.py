@@ -139,7 +139,8 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
                gains: tuple | None = None, scheme: str = "radau",
                steps_per_subinterval: int = 1,
                resolution_deg: float = OUTPUT_RESOLUTION_DEG,
-               design: tuple | None = None) -> CyclePropagators | FactoredCycle:
+               design: tuple | None = None,
+               explicit_maps: bool = False) -> CyclePropagators | FactoredCycle:
     """Build the step maps of one crank cycle (see :class:`CyclePropagators`).
 
     ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
@@ -158,6 +159,9 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     design : tuple or None
         ``(modes, controller)`` of an earlier call with the same model and ``subintervals``
         (e.g. ``(prop.modes, prop.controller)``): reused instead of designed again.
+    explicit_maps : bool
+        Always return explicit step maps (``Phi``, ``gQ``, ``GD`` per step: the held-input
+        discrete-time plant), never the factored steps.
 
     Returns
     -------
@@ -184,7 +188,8 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     nc = cfg.control.controlled_modes
     if control and nc > nr:
         raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({nr})")
-    if path == "full" and scheme == "radau" and not control and cfg.model.damping != "modal":
+    if (path == "full" and scheme == "radau" and not control and not explicit_maps
+            and cfg.model.damping != "modal"):
         return _factored_cycle(model, S * m, resolution_deg)
     w = cfg.operation.crank_speed
     dt = cfg.operation.period / S
