@@ -196,9 +196,9 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
             return precompute(model, S_ctrl, control=True, steps_per_subinterval=2 ** level,
                               design=design)
         if radau:
-            n = AUTO_FIRST_STEPS * 2 ** level if subintervals is None else S_ctrl // 2 * 2 ** level
+            n = AUTO_FIRST_STEPS * 2 ** level if subintervals is None else (max(4, S_ctrl // 2), S_ctrl)[level]
             return precompute(model, n, scheme="radau")
-        return precompute(model, S_ctrl // 2 * 2 ** level, control=on, path=path, scheme=scheme)
+        return precompute(model, S_ctrl // 2 * 2 ** level, control=on, path=path, scheme=scheme)  # S/2, S
 
     first = build(0)
     if radau and on:
@@ -253,9 +253,12 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         raise InputError(f"expected one of {', '.join(SCHEMES)}, got {scheme!r}", "scheme")
     if not tolerance > 0:
         raise InputError(f"expected a positive number, got {tolerance}", "tolerance")
-    if subintervals is not None and int(subintervals) < 8:
-        raise InputError(f"expected at least 8, got {subintervals}", "subintervals")
     scheme = "paper" if path == "modal" else scheme
+    if subintervals is not None and int(subintervals) < 4:
+        raise InputError(f"expected at least 4, got {subintervals}", "subintervals")
+    if scheme == "paper" and subintervals is not None and (int(subintervals) % 2 or int(subintervals) < 8):
+        raise InputError(f"expected an even number of at least 8 with the paper scheme (its time-error "
+                         f"estimate halves it), got {subintervals}", "subintervals")
     model = build_model(cfg, mesh)
     names = [n for n, on in (("uncontrolled", control != "on"), ("controlled", control != "off")) if on]
     limit = cfg.control.actuator_limit_V
