@@ -525,6 +525,12 @@ SHOOTING_RTOL = 1e-10
 SHOOTING_MAX_DIM = 200
 
 
+#: Convergence of the dominant Ritz value (largest Floquet multiplier modulus), relative
+#: change between two Krylov dimensions; the Arnoldi process goes on past the GMRES solve
+#: until it holds twice in a row.
+RITZ_RTOL = 1e-10
+
+
 def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
                     max_dim: int = SHOOTING_MAX_DIM):
     """Solve ``(I - Phi) y0 = y_p`` by GMRES on the Arnoldi basis of ``Phi``; Ritz values.
@@ -532,7 +538,9 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     ``apply_Phi(y)`` is one cycle of homogeneous stepping. Because the Krylov spaces of
     ``Phi`` and ``I - Phi`` coincide, one Arnoldi process gives both the periodic state (GMRES:
     ``(I - Phi) V_m = V_{m+1} (I - H_m)``) and the dominant Floquet multipliers (the Ritz
-    values, eigenvalues of the square ``H_m``), with no extra cycle.
+    values, eigenvalues of the square ``H_m``). It stops when the GMRES residual is below
+    `rtol` and the largest Ritz modulus has settled (:data:`RITZ_RTOL`), or the space is
+    invariant.
 
     Returns
     -------
@@ -555,7 +563,7 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     V = np.zeros((m + 1, n))
     H = np.zeros((m + 1, m))
     V[0] = yp / beta
-    res = 1.0
+    res, settled, top = 1.0, 0, None
     for j in range(m):
         w = apply_Phi(V[j])
         for _ in range(2):                      # modified Gram-Schmidt, twice (re-orthogonalised)
@@ -569,9 +577,15 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
         rhs[0] = beta
         y, *_ = np.linalg.lstsq(G, rhs, rcond=None)
         res = np.linalg.norm(rhs - G @ y) / beta
-        if res <= rtol or H[j + 1, j] <= 1e-14 * beta:
-            return V[:j + 1].T @ y, np.linalg.eigvals(H[:j + 1, :j + 1]), j + 1
+        ritz = np.linalg.eigvals(H[:j + 1, :j + 1])
+        new_top = np.max(np.abs(ritz))
+        settled = settled + 1 if top is not None and abs(new_top - top) <= RITZ_RTOL * new_top else 0
+        top = new_top
+        if (res <= rtol and settled >= 2) or H[j + 1, j] <= 1e-14 * beta:
+            return V[:j + 1].T @ y, ritz, j + 1
         V[j + 1] = w / H[j + 1, j]
+    if res <= rtol:
+        return V[:m].T @ y, ritz, m
     raise NumericalError(f"periodic solve (GMRES) did not converge: relative residual {res:.2e} "
                          f"after {m} cycles")
 
@@ -579,14 +593,16 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
 def steady_state(prop: CyclePropagators | FactoredCycle, controlled: bool = False) -> SteadyState:
     """Periodic steady state ``y0 = (I - Phi)^-1 y_p`` and the Floquet multipliers.
 
-    The full path: by Newton-Krylov shooting (:func:`krylov_periodic`, one cycle of stepping
-    per Krylov vector, no monodromy matrix) with the dominant multipliers as the Ritz values of
-    the same Arnoldi basis. The modal path (small, complex): from the dense monodromy matrix
-    (all multipliers). The controlled steady state is the unsaturated closed loop's.
+    The Radau scheme: by Newton-Krylov shooting (:func:`krylov_periodic`, one cycle of
+    stepping per Krylov vector, no monodromy matrix) with the dominant multipliers as the Ritz
+    values of the same Arnoldi basis. The paper's scheme (full and modal path): from the
+    dense monodromy matrix (all multipliers), as the paper does. The controlled steady state
+    is the unsaturated closed loop's.
     """
     if controlled and prop.Phi_cl is None:
         raise InputError("steady_state(controlled=True) needs propagators built with control")
-    if prop.path == "modal":
+    dense = prop.path == "modal" or prop.scheme == "paper"
+    if dense:
         Phi, yp = monodromy(prop, controlled)
         mu = np.linalg.eigvals(Phi)
     else:
@@ -601,7 +617,7 @@ def steady_state(prop: CyclePropagators | FactoredCycle, controlled: bool = Fals
     if np.max(np.abs(mu)) >= 1.0:
         raise NumericalError(f"the {'closed' if controlled else 'open'} loop is unstable: "
                              f"largest Floquet multiplier |mu| = {np.max(np.abs(mu)):.6f}")
-    if prop.path == "modal":
+    if dense:
         y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
     resp = _one_cycle_from(prop, y0, controlled)
     return SteadyState(y0, mu, resp)

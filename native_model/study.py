@@ -120,7 +120,7 @@ DEFAULT_TOLERANCE = 1e-3
 #: the estimate meets the tolerance).
 AUTO_FIRST_STEPS = 45
 #: Most doublings of the automatic choice.
-AUTO_MAX_DOUBLINGS = 6
+AUTO_MAX_DOUBLINGS = 4
 
 
 @dataclass(frozen=True)

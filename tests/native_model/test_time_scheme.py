@@ -49,7 +49,7 @@ def _cycle_error(monkeypatch, cfg, S, shift=0.0):
     monkeypatch.setattr(simulation, "assemble",
                         lambda model, ang, omega, *a, **k: _manufactured_system(ang, omega, shift))
     stand_in = SimpleNamespace(cfg=cfg, n_dof=N)
-    prop = simulation.precompute(stand_in, S, control=False, path="full", retained=1)
+    prop = simulation.precompute(stand_in, S, control=False, path="full", retained=1, scheme="paper")
     q0, dq0, _ = _exact(np.zeros(1), w)
     r = simulation.march(prop, 1, y0=np.concatenate([dq0[0], q0[0]]))
     q, _, _ = _exact(r.crank_angle, w)
