@@ -119,8 +119,12 @@ DEFAULT_TOLERANCE = 1e-3
 #: Radau steps per cycle of the first uncontrolled try of the automatic choice (doubled until
 #: the estimate meets the tolerance).
 AUTO_FIRST_STEPS = 45
-#: Most doublings of the automatic choice.
+#: Most doublings of the automatic choice (uncontrolled: 45 ... 720 steps per cycle).
 AUTO_MAX_DOUBLINGS = 4
+#: Most doublings of the controlled case's steps per gain subinterval (1, 2, 4): the held
+#: gains' voltage jumps need ~16 for 1e-3, at a cost the default run does not pay; the
+#: estimate says when the tolerance is not met.
+AUTO_MAX_CONTROLLED_DOUBLINGS = 2
 
 
 @dataclass(frozen=True)
@@ -204,7 +208,8 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     if radau and on:
         design = (first.modes, first.controller)
     coarse = _run_case(model, cfg, first, on, cycles)
-    for level in range(1, (AUTO_MAX_DOUBLINGS if adaptive else 1) + 1):
+    levels = (AUTO_MAX_CONTROLLED_DOUBLINGS if on else AUTO_MAX_DOUBLINGS) if adaptive else 1
+    for level in range(1, levels + 1):
         fine = _run_case(model, cfg, build(level), on, cycles)
         if _difference(fine, coarse, on)["transient"] <= tolerance:
             break

@@ -132,7 +132,10 @@ def test_failed_point_is_recorded_and_the_sweep_goes_on(paper_cfg, tmp_path):
 def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(paper_cfg, tmp_path, monkeypatch):
     """When the study raises a numerical failure (as it does for an unstable loop), the point
     is recorded as failed with the error and the chart still gets its multiplier: the same
-    number the study's monodromy gives."""
+    number the study gives, to the agreement of two time discretisations: the study picks its
+    own steps (and takes the multiplier from its shooting's Ritz values), the chart's function
+    uses the configured subintervals and a dense monodromy; measured 1e-14 (uncontrolled) and
+    1.1e-5 (controlled at 400 rpm, 1 vs 4 steps per gain subinterval)."""
     import native_model.study as study
     from native_model.errors import NumericalError
 
@@ -147,7 +150,7 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
     rec = summary["points"][0]
     assert rec["status"] == "failed" and "unstable (deliberate)" in rec["error"]
     for name, case in direct.cases.items():
-        assert rec["native_floquet_max_abs"][name] == case.metrics["floquet_max_abs"]
+        assert rec["native_floquet_max_abs"][name] == pytest.approx(case.metrics["floquet_max_abs"], rel=5e-5)
     row = summary["findings"]["rows"][0]
     assert row["unstable"]["uncontrolled"] == []  # the multiplier is on the chart (< 1 here)
 
