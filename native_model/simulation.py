@@ -140,7 +140,8 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
                steps_per_subinterval: int = 1,
                resolution_deg: float = OUTPUT_RESOLUTION_DEG,
                design: tuple | None = None,
-               explicit_maps: bool = False) -> CyclePropagators | FactoredCycle:
+               explicit_maps: bool = False,
+               crank_speed: float | None = None) -> CyclePropagators | FactoredCycle:
     """Build the step maps of one crank cycle (see :class:`CyclePropagators`).
 
     ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
@@ -162,6 +163,9 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     explicit_maps : bool
         Always return explicit step maps (``Phi``, ``gQ``, ``GD`` per step: the held-input
         discrete-time plant), never the factored steps.
+    crank_speed : float or None
+        Crank speed (rad/s, positive) of this propagation; None takes the configuration's. The
+        model does not depend on it (a speed sweep reuses one model).
 
     Returns
     -------
@@ -188,11 +192,13 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     nc = cfg.control.controlled_modes
     if control and nc > nr:
         raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({nr})")
+    w = cfg.operation.crank_speed if crank_speed is None else float(crank_speed)
+    if not w > 0:
+        raise InputError(f"expected a positive crank speed, got {crank_speed}", "crank_speed")
     if (path == "full" and scheme == "radau" and not control and not explicit_maps
             and cfg.model.damping != "modal"):
-        return _factored_cycle(model, S * m, resolution_deg)
-    w = cfg.operation.crank_speed
-    dt = cfg.operation.period / S
+        return _factored_cycle(model, S * m, resolution_deg, w)
+    dt = 2 * np.pi / w / S
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
@@ -212,7 +218,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         if control:
             Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
         if scheme == "radau":
-            return _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D)
+            return _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w)
         Phi_cl = g_cl = None
         with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
             open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
@@ -296,11 +302,10 @@ def _sampling(n_steps: int, resolution_deg: float):
     return k, lagrange_weights(np.clip(pos - k, 0.0, 1.0))
 
 
-def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float) -> FactoredCycle:
-    """:class:`FactoredCycle` of `model` with `n_steps` Radau steps per cycle."""
+def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w: float) -> FactoredCycle:
+    """:class:`FactoredCycle` of `model` with `n_steps` Radau steps per cycle at crank speed `w`."""
     cfg = model.cfg
-    w = cfg.operation.crank_speed
-    h = cfg.operation.period / n_steps
+    h = 2 * np.pi / w / n_steps
     N = model.n_dof
     st = model.structure
     beta = (stiffness_damping_coefficient(model, cfg.model.damping_ratio)
@@ -323,12 +328,10 @@ def _physical_outputs(N: int, steps: int):
             np.broadcast_to(eye[:N], (steps + 1, N, 2 * N)))
 
 
-def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D):
+def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w):
     """Full-path propagators by Radau IIA collocation, ``m`` steps per subinterval."""
-    cfg = model.cfg
-    w = cfg.operation.crank_speed
     n_steps = S * m
-    h = cfg.operation.period / n_steps
+    h = 2 * np.pi / w / n_steps
     N = model.n_dof
     t_stage = (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h
     st = assemble(model, (w * t_stage).ravel(), w)

@@ -118,13 +118,13 @@ def saturated_steady_cycle(prop: CyclePropagators, resp: Response, Cmid: np.ndar
 DEFAULT_TOLERANCE = 1e-3
 #: Radau steps per cycle of the first uncontrolled try of the automatic choice (doubled until
 #: the estimate meets the tolerance).
-AUTO_FIRST_STEPS = 45
-#: Most doublings of the automatic choice (uncontrolled: 45 ... 720 steps per cycle).
-AUTO_MAX_DOUBLINGS = 4
-#: Most doublings of the controlled case's steps per gain subinterval (1, 2, 4): the held
+AUTO_FIRST_STEPS = 90
+#: Most doublings of the automatic choice (uncontrolled: 90 ... 720 steps per cycle).
+AUTO_MAX_DOUBLINGS = 3
+#: Most doublings of the controlled case's steps per gain subinterval (1, 2): the held
 #: gains' voltage jumps need ~16 for 1e-3, at a cost the default run does not pay; the
 #: estimate says when the tolerance is not met.
-AUTO_MAX_CONTROLLED_DOUBLINGS = 2
+AUTO_MAX_CONTROLLED_DOUBLINGS = 1
 
 
 @dataclass(frozen=True)

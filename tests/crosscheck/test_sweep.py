@@ -135,7 +135,7 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
     number the study gives, to the agreement of two time discretisations: the study picks its
     own steps (and takes the multiplier from its shooting's Ritz values), the chart's function
     uses the configured subintervals and a dense monodromy; measured 1e-14 (uncontrolled) and
-    1.1e-5 (controlled at 400 rpm, 1 vs 4 steps per gain subinterval)."""
+    up to 1.1e-5 (controlled at 400 rpm, 1 vs 2 to 4 steps per gain subinterval)."""
     import native_model.study as study
     from native_model.errors import NumericalError
 

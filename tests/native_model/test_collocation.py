@@ -153,3 +153,14 @@ def test_zero_speed_limit_is_quasi_static(stiff_cfg):
         qs = np.linalg.solve(s.K, s.P[..., None])[..., 0]
         d.append(np.max(np.abs(q - qs)) / np.max(np.abs(qs)))
     assert d[1] < 0.6 * d[0] and d[2] < 0.6 * d[1] and d[2] < 4e-4, d
+
+
+def test_crank_speed_is_a_setting_of_the_propagation(stiff_cfg):
+    """One model, the speed passed to the propagation: the same steady cycle as a model built
+    from a configuration at that speed (the model holds no speed; exact up to round-off)."""
+    w2 = 0.6 * stiff_cfg.operation.crank_speed
+    a = steady_state(precompute(build_model(stiff_cfg), 45, crank_speed=w2))
+    c2 = with_overrides(stiff_cfg, operation={"crank_speed_rpm": 0.6 * stiff_cfg.operation.crank_speed_rpm})
+    b = steady_state(precompute(build_model(c2), 45))
+    assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-10 * np.abs(b.response.q).max())
+    assert a.response.time[-1] == pytest.approx(2 * np.pi / w2)
