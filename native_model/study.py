@@ -211,7 +211,7 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     levels = (AUTO_MAX_CONTROLLED_DOUBLINGS if on else AUTO_MAX_DOUBLINGS) if adaptive else 1
     for level in range(1, levels + 1):
         fine = _run_case(model, cfg, build(level), on, cycles)
-        if _difference(fine, coarse, on)["transient"] <= tolerance:
+        if level == levels or _difference(fine, coarse, on)["transient"] <= tolerance:
             break
         coarse = fine
     fine, coarse = _with_steady(model, cfg, fine, on), _with_steady(model, cfg, coarse, on)

@@ -82,9 +82,10 @@ def test_simulate_writes_results_series_and_figures(tmp_path):
             assert key in res[case]
     assert {"achieved_damping_ratios", "residual_damping_ratios"} <= set(res["controlled"])
     ts = np.load(tmp_path / "timeseries.npz")
-    # the written series are the run the results describe: 2 cycles at 120 subintervals, the
-    # largest voltage of each actuator, saturated at the 500 V limit (the paper's loop needs more)
-    assert ts["time_s"].shape == (241,)
+    # the written series are the run the results describe: 2 cycles sampled every degree (the
+    # default scheme's dense output, whatever the step), the largest voltage of each actuator,
+    # saturated at the 500 V limit (the paper's loop needs more)
+    assert ts["time_s"].shape == (2 * 360 + 1,)
     assert ts["time_s"][-1] == pytest.approx(2 * 60.0 / 398.0, rel=1e-12)
     for link in ("crank", "coupler", "follower"):
         v = ts[f"controlled_actuator_{link}_V"]
