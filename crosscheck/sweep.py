@@ -154,6 +154,7 @@ class SweepSpec:
     exudyn_steps_per_cycle: int = 2000
     exudyn_cycles: int | None = None    # None: enough for the slowest mode to settle
     step_check: bool = True             # the uncontrolled Floquet multiplier at half the step too
+    scheme: str = "radau"               # native time scheme (radau or paper)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -194,7 +195,7 @@ def native_point(cfg: Config, spec: SweepSpec) -> dict:
     """The native quantities of one point: the single-speed study of each case."""
     from native_model.study import run_study
 
-    st = run_study(cfg, spec.control, spec.cycles, spec.subintervals)
+    st = run_study(cfg, spec.control, spec.cycles, spec.subintervals, scheme=spec.scheme)
     return {name: _case_metrics(c.metrics) for name, c in st.cases.items()}
 
 
@@ -227,7 +228,7 @@ def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
     from native_model.simulation import monodromy, precompute, without_control
 
     S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
-    prop = precompute(build_model(cfg), S, control=spec.control != "off", path="full")
+    prop = precompute(build_model(cfg), S, control=spec.control != "off", path="full", scheme=spec.scheme)
     out = {}
     for name in cases(spec.control):
         on = name == "controlled"

@@ -156,16 +156,18 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
 
 
 def test_step_check_flags_the_spurious_instability_of_a_coarse_step(paper_cfg, tmp_path):
-    """At 700 rpm and S = 360 subintervals the piecewise-constant scheme is unstable
+    """At 700 rpm and S = 360 subintervals the paper's piecewise-constant scheme is unstable
     (|mu| = 2.02) where S = 720 and 1440 agree on 0.61-0.62: the point is flagged. At 500 rpm
     and S = 720 halving the step changes |mu| by 1e-4 (0.52440 -> 0.52446): not flagged."""
-    coarse, _ = run_sweep(paper_cfg, [(SPEED_KEY, [700.0])], SweepSpec(control="off", cycles=1, subintervals=360),
+    coarse, _ = run_sweep(paper_cfg, [(SPEED_KEY, [700.0])],
+                          SweepSpec(control="off", cycles=1, subintervals=360, scheme="paper"),
                           tmp_path / "c", serial=True)
     rec = coarse["points"][0]
     assert rec["status"] == "failed" and "unstable" in rec["error"]
     assert rec["step_check"]["floquet_max_abs"] > 1 > rec["step_check"]["floquet_max_abs_half_step"]
     assert coarse["findings"]["rows"][0]["step_unconverged"] == [700.0]
-    fine, _ = run_sweep(paper_cfg, [(SPEED_KEY, [500.0])], SweepSpec(control="off", cycles=1, subintervals=720),
+    fine, _ = run_sweep(paper_cfg, [(SPEED_KEY, [500.0])],
+                        SweepSpec(control="off", cycles=1, subintervals=720, scheme="paper"),
                         tmp_path / "f", serial=True)
     assert fine["points"][0]["step_check"]["converged"]
     assert fine["findings"]["rows"][0]["step_unconverged"] == []
