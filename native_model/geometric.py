@@ -218,7 +218,8 @@ def _quasi_static_start(model: LinkageModel, S: int, precompute_kw: dict):
     base = _base(model)
     ang = _boundary_angles(S)
     table = StrainTable(ang[:-1], quasi_static_strains(base, ang[:-1], base.cfg.operation.crank_speed))
-    prop = precompute(with_strains(base, table), S, **precompute_kw)
+    # the fixed point works on the paper scheme's per-subinterval maps (held force per subinterval)
+    prop = precompute(with_strains(base, table), S, **{"scheme": "paper", **precompute_kw})
     return base, ang, table, prop, _Correction.of(base, prop, table)
 
 
