@@ -2,8 +2,9 @@
 
 Reads mutmut's per-file results under ``mutants/`` and the reviewed list of equivalent
 mutants (``tools/mutation_equivalent.json``: mutant name -> why no test can observe it), and
-prints per module: mutants run, killed (a test failed or timed out), survived, equivalent
-among the survivors, not run, and the kill rate of the non-equivalent mutants that were run.
+prints per module: mutants run, killed (a test failed), timed out (left out of the rate: on a
+shared machine a timeout says nothing), survived, equivalent among the survivors, and the
+kill rate ``killed / (killed + non-equivalent survivors)``.
 Survivors that are not listed as equivalent are printed: each needs a test or a reason.
 """
 
@@ -14,7 +15,8 @@ import sys
 import tomllib
 from pathlib import Path
 
-KILLED = {1, 3, 36, 24, -24, 152, 255}   # test failure, pytest internal error, timeouts
+KILLED = {1, 3}                          # a test failed (or pytest stopped on an error)
+TIMEOUT = {36, 24, -24, 152, 255}        # out of CPU time: undecided on a loaded machine
 SURVIVED = {0}
 
 
@@ -32,11 +34,13 @@ def summarise(results: dict, equivalent: dict) -> list[dict]:
     for mod, codes in results.items():
         run = {k: c for k, c in codes.items() if c is not None and c not in (33, 5, 34)}
         killed = [k for k, c in run.items() if c in KILLED]
+        timeout = [k for k, c in run.items() if c in TIMEOUT]
         survived = [k for k, c in run.items() if c in SURVIVED]
         equiv = [k for k in survived if k in equivalent]
         open_ = [k for k in survived if k not in equivalent]
         denom = len(killed) + len(open_)
         rows.append(dict(module=mod, total=len(codes), run=len(run), killed=len(killed),
+                         timeout=len(timeout),
                          survived=len(survived), equivalent=len(equiv),
                          not_run=len(codes) - len(run),
                          kill_rate=(len(killed) / denom) if denom else None, open=open_))
@@ -48,12 +52,12 @@ def main(argv=None) -> int:
     cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["mutmut"]
     equivalent = json.loads((root / "tools" / "mutation_equivalent.json").read_text())
     rows = summarise(module_results(root, cfg["only_mutate"]), equivalent)
-    print(f"{'module':32s} {'mutants':>7s} {'run':>5s} {'killed':>6s} {'survived':>8s} "
-          f"{'equiv.':>6s} {'kill rate (non-equiv.)':>22s}")
+    print(f"{'module':32s} {'mutants':>7s} {'run':>5s} {'killed':>6s} {'timeout':>7s} "
+          f"{'survived':>8s} {'equiv.':>6s} {'kill rate (non-equiv.)':>22s}")
     for r in rows:
         rate = "-" if r["kill_rate"] is None else f"{100 * r['kill_rate']:.1f} %"
-        print(f"{r['module']:32s} {r['total']:7d} {r['run']:5d} {r['killed']:6d} {r['survived']:8d} "
-              f"{r['equivalent']:6d} {rate:>22s}")
+        print(f"{r['module']:32s} {r['total']:7d} {r['run']:5d} {r['killed']:6d} {r['timeout']:7d} "
+              f"{r['survived']:8d} {r['equivalent']:6d} {rate:>22s}")
     for r in rows:
         for name in r["open"]:
             print(f"survived, not listed as equivalent: {name}")

@@ -111,6 +111,27 @@ def test_sensor_voltage_of_a_constant_curvature_arc(cfg):
     assert em.sensor_voltages(m, u)[0, 0] == pytest.approx(expected, rel=1e-9)
 
 
+def test_same_poled_sensor_reads_a_uniform_stretch(cfg):
+    """A sensor pair poled alike reads the axial strain: the coupler cantilever's nodes
+    stretched uniformly (u = eps s) give ``v_s = e31_s h_s eps / xi'`` (the end-difference of
+    the axial displacement is ``eps L_s``), independent of the patch's length and station; only
+    rounding remains (the ANCF positions and slopes represent the stretch exactly)."""
+    link = "coupler"
+    same = with_overrides(cfg, patches=[dict(p.model_dump(), poling="same") if p.kind == "sensor"
+                                        else p.model_dump() for p in cfg.patches])
+    m = em.build_cantilever(same, link, 8)
+    eps = 1e-4
+    u = np.zeros(m.n_coordinates)
+    b = m.beams[link]
+    for s, idx in zip(b.mesh.stations, b.ode2):
+        u[idx] = np.array([eps * s, 0.0, eps, 0.0])
+    sen = same.patches_on(link, "sensor")[0]
+    e31 = same.e31(same.materials.sensor)
+    expected = e31 * sen.layer_thickness * eps / same.sensor_permittivity()
+    v = em.sensor_voltages(m, np.stack([u, 0.5 * u, np.zeros_like(u)]))  # a batch of states
+    np.testing.assert_allclose(v[:, 0], [expected, 0.5 * expected, 0.0], rtol=1e-9, atol=1e-12 * expected)
+
+
 # --- the linkage -------------------------------------------------------------------------
 def test_native_dof_names_paper_mesh(cfg):
     names = em.native_dof_names(cfg)

@@ -77,3 +77,23 @@ def test_matrices_taken_at_the_subinterval_start_give_first_order(monkeypatch, p
     0.29 .. 0.037)."""
     err = [_cycle_error(monkeypatch, paper_cfg, S, shift=-np.pi / S) for S in SUBINTERVALS]
     assert _order(err) == pytest.approx(1.0, abs=0.15), err
+
+
+def test_an_unstable_periodic_system_is_reported(monkeypatch, paper_cfg):
+    """Negative damping (C -> -C in the manufactured system) makes the cycle grow by a factor
+    between 1 and 2 (largest Floquet multiplier measured 1.19): the periodic steady state does
+    not exist, and steady_state says so instead of returning (I - Phi)^-1 y_p."""
+    from native_model.errors import NumericalError
+
+    def negative(ang, omega):
+        s = _manufactured_system(ang, omega)
+        return System(s.crank_angle, s.omega, s.M, -s.C, s.K, s.P, s.D_a, s.D_s, s.K_structural,
+                      s.damping, s.dof_names)
+
+    monkeypatch.setattr(simulation, "assemble", lambda model, ang, omega, *a, **k: negative(ang, omega))
+    prop = simulation.precompute(SimpleNamespace(cfg=paper_cfg, n_dof=N), 96, control=False,
+                                 path="full", retained=1)
+    mu = np.max(np.abs(np.linalg.eigvals(simulation.monodromy(prop, False)[0])))
+    assert 1.0 < mu < 2.0
+    with pytest.raises(NumericalError, match="unstable"):
+        simulation.steady_state(prop)
