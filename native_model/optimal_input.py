@@ -202,7 +202,11 @@ def min_rms(cyc: AffineCycle, limit: float | None) -> OptimalInput:
     H = c * (Gs.T @ Gs)
     g = c * (Gs.T @ fs)
     lbv, ubv = _bounds(m, limit)
-    sol = solve_conic("qpoases", H, g, np.zeros((0, m)), np.zeros(0), np.zeros(0), lbv, ubv)
+    # working-set changes allowed: the box can switch every bound more than once; the
+    # Hessian is only semi-definite without a limit (more inputs than the steady cycle
+    # resolves), which qpOASES handles with its regularisation
+    sol = solve_conic("qpoases", H, g, np.zeros((0, m)), np.zeros(0), np.zeros(0), lbv, ubv,
+                      {"nWSR": 50 * m, "enableRegularisation": True})
     v = sol.x.reshape(S // cyc.hold, -1) * VOLT_SCALE
     out = cyc.outputs(v)
     return OptimalInput("rms", limit, v, float(np.sqrt(np.mean(out ** 2))), out, sol)

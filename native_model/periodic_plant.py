@@ -131,6 +131,26 @@ def coarsen(maps: HeldInputMaps, hold: int) -> HeldInputMaps:
     return HeldInputMaps(Phi, gQ, GD, maps.dt * hold)
 
 
+def periodic_state(maps: HeldInputMaps, v: np.ndarray) -> np.ndarray:
+    """Steady periodic boundary states ``(S + 1, n)`` (last = first) under the input `v`
+    (S, n_a), held one subinterval of `maps` each."""
+    v = np.asarray(v, float)
+    S, n = maps.subintervals, maps.n_states
+    if v.shape != (S, maps.n_inputs):
+        raise InputError(f"periodic input: expected shape ({S}, {maps.n_inputs}), got {v.shape}")
+    M, y = np.eye(n), np.zeros(n)
+    for k in range(S):
+        M = maps.Phi[k] @ M
+        y = maps.Phi[k] @ y + maps.gQ[k] + maps.GD[k] @ v[k]
+    if np.max(np.abs(np.linalg.eigvals(M))) >= 1.0:
+        raise NumericalError("the open loop is unstable: no steady cycle for a periodic input")
+    ys = np.empty((S + 1, n))
+    ys[0] = np.linalg.solve(np.eye(n) - M, y)
+    for k in range(S):
+        ys[k + 1] = maps.Phi[k] @ ys[k] + maps.gQ[k] + maps.GD[k] @ v[k]
+    return ys
+
+
 @dataclass(frozen=True)
 class AffineCycle:
     """The steady output cycle as an affine function of the periodic input.
@@ -187,6 +207,21 @@ def affine_cycle(maps: HeldInputMaps, C: np.ndarray, hold: int = 1) -> AffineCyc
 
 
 @dataclass(frozen=True)
+class Measurement:
+    """What a controller sees at a sample: ``state`` the design model's state (full-state
+    controllers; None when not measured) and ``sensors`` the sensor voltages (V; None when
+    not measured)."""
+
+    state: np.ndarray | None
+    sensors: np.ndarray | None
+
+
+def full_state(k: int, y: np.ndarray) -> Measurement:
+    """The measurement of a full-state controller on its own design model: the state."""
+    return Measurement(y, None)
+
+
+@dataclass(frozen=True)
 class Run:
     """A closed-loop march on the plant, at plant boundaries (``cycles * S + 1`` samples).
 
@@ -200,13 +235,19 @@ class Run:
     saturated: np.ndarray
 
 
+#: A commanded voltage counts as clipped when it exceeds the limit by more than this
+#: fraction (a constrained controller returns voltages *at* the limit to solver round-off).
+CLIP_TOL = 1e-6
+
+
 def march_held(maps: HeldInputMaps, hold: int, policy, cycles: int, y0: np.ndarray | None = None,
-               limit: float | None = None) -> Run:
+               limit: float | None = None, measure=full_state) -> Run:
     """March the plant `cycles` cycles under a sampled-data controller.
 
     Every `hold` plant subintervals (controller step ``c``) the controller is called as
-    ``policy(c, y)`` with the plant state ``y`` and returns the voltages to hold until its
-    next call; a voltage beyond `limit` is clipped (and flagged).
+    ``policy(c, measure(k, y))`` (``k`` the plant boundary, ``y`` the plant state) and
+    returns the voltages to hold until its next call; a voltage beyond `limit` is clipped
+    (flagged when beyond it by more than :data:`CLIP_TOL`).
     """
     S, n = maps.subintervals, maps.n_states
     if cycles < 1:
@@ -224,9 +265,9 @@ def march_held(maps: HeldInputMaps, hold: int, policy, cycles: int, y0: np.ndarr
         k = i % S
         ys[i] = y
         if k % hold == 0:
-            v = np.asarray(policy(k // hold, y), float)
-            clipped = limit is not None and bool(np.max(np.abs(v)) > limit)
-            if clipped:
+            v = np.asarray(policy(k // hold, measure(k, y)), float)
+            if limit is not None:
+                clipped = bool(np.max(np.abs(v)) > limit * (1 + CLIP_TOL))
                 v = np.clip(v, -limit, limit)
         vs[i], sat[i] = v, clipped
         y = maps.Phi[k] @ y + maps.gQ[k] + maps.GD[k] @ v
@@ -239,4 +280,19 @@ def march_held(maps: HeldInputMaps, hold: int, policy, cycles: int, y0: np.ndarr
 def periodic_policy(v: np.ndarray):
     """The open-loop controller that applies the periodic input `v` (S_c, n_a)."""
     v = np.asarray(v, float)
-    return lambda c, y: v[c]
+    return lambda c, meas: v[c]
+
+
+@dataclass(frozen=True)
+class LinearLaw:
+    """``v_k = v_ref_k - K_k (y - y_ref_k)``: periodic state feedback about a reference cycle.
+
+    ``K`` (S_c, n_a, n), ``y_ref`` (S_c, n), ``v_ref`` (S_c, n_a) at the controller boundaries.
+    """
+
+    K: np.ndarray
+    y_ref: np.ndarray
+    v_ref: np.ndarray
+
+    def __call__(self, c: int, meas: Measurement) -> np.ndarray:
+        return self.v_ref[c] - self.K[c] @ (meas.state - self.y_ref[c])

@@ -1,0 +1,629 @@
+"""The control study: what three actuators can do within the limit, and which controller gets there.
+
+One design model (the paper mesh) and three plants:
+
+* ``native`` — the design model itself (matched);
+* ``native_fine`` — the native model on the Exudyn plant's nodes (paper nodes + patch ends):
+  modes the design model lacks or misplaces (spillover);
+* ``exudyn`` — the independent nonlinear Exudyn linkage.
+
+All use the cross-check's damping model (stiffness-proportional, mode 1 at ``zeta``), the
+only one the Exudyn beams have. Controllers sample at ``S_c = S / hold`` boundaries per
+cycle and hold their voltages (:mod:`native_model.periodic_plant`), except the paper's,
+which acts continuously inside each subinterval as in :mod:`native_model.simulation`.
+
+Rows: uncontrolled; the paper's controller clipped at the limit and unclipped; periodic LQR
+(input weight the most aggressive that keeps the run within the limit); optimal
+feedforward + LQR; MPC tracking the bound's optimal cycle; the observer-based MPC (Kalman
+filter from the three PVDF sensors); and the bound itself (the optimal periodic input
+applied open loop). Every row is marched from the paper's start (zero elastic state at
+crank angle 0, crank at speed); its steady cycle is the last marched cycle.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from native_model.assembly import build_model
+from native_model.errors import InputError, NumericalError
+from native_model.mesh import common_dofs, mesh_from_stations
+from native_model.mpc import MPCPolicy, condense
+from native_model.observer import ObserverPolicy, design_filter
+from native_model.optimal_input import min_peak, min_rms
+from native_model.parameters import Config
+from native_model.periodic_lqr import monodromy_of, periodic_lqr
+from native_model.periodic_plant import (
+    CLIP_TOL, LinearLaw, Measurement, affine_cycle, coarsen, held_input_maps, march_held, midpoint_output,
+    nodal_translation_output, periodic_policy, periodic_state, sensor_output, strain_energy_factor,
+)
+from native_model.simulation import coupler_midpoint_operator, march, precompute
+
+from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Run settings of the study (the physics is in the parameter file).
+
+    ``plant_subintervals`` S per cycle of the native plants; ``hold`` plant subintervals per
+    controller step; ``cycles`` marched from the paper's start; ``horizon`` of the MPC in
+    controller steps; ``sensor_noise_V`` the RMS noise of each PVDF sensor voltage;
+    ``disturbance_V`` the input-equivalent process noise of the Kalman filter;
+    ``ff_fraction`` of the limit given to the feedforward of FF + LQR (the rest is the
+    feedback's transient budget); ``voltage_margin`` the fraction of the limit the LQR
+    designs keep free on the design plant (for model error on the other plants);
+    ``exudyn_substeps`` Exudyn time steps per controller step; ``paper_exudyn_cycles`` the
+    cycles of the paper's controller on Exudyn (its loop is evaluated inside every Newton
+    iteration and costs tens of seconds per cycle); ``bound_limits`` the limits of the
+    bound table (None = unlimited).
+    """
+
+    name: str = "full"
+    plant_subintervals: int = 360
+    hold: int = 3
+    cycles: int = 10
+    horizon: int = 10
+    sensor_noise_V: float = 0.01
+    disturbance_V: float = 10.0
+    ff_fraction: float = 0.9
+    voltage_margin: float = 0.05
+    exudyn: bool = True
+    exudyn_substeps: int = 18
+    paper_exudyn_cycles: int = 4
+    bound_limits: tuple = (250.0, 500.0, 1000.0, None)
+    seed: int = 0
+
+
+FULL = Settings()
+QUICK = Settings("quick", plant_subintervals=120, hold=2, cycles=6, horizon=5, exudyn=False,
+                 bound_limits=(250.0, 500.0, None))
+
+#: Settling band: the response is settled once it stays within this fraction of the steady
+#: joint peak of its steady cycle (the issue's "settling time to 5 %").
+SETTLING_BAND = 0.05
+#: Input weights tried for the LQR (dimensionless: volts in units of the limit, outputs in
+#: units of the open-loop peak), from aggressive to gentle.
+R_GRID = tuple(10.0 ** np.arange(-3.0, 2.01, 0.25))
+
+
+# --- design -----------------------------------------------------------------------------
+@dataclass
+class Design:
+    """The design model at plant and controller rate, its outputs, bound and gains."""
+
+    cfg: Config
+    st: Settings
+    model: object
+    fine: object
+    coarse: object
+    C_mid: np.ndarray
+    Q: np.ndarray
+    open_peak: float
+    bounds: dict
+    rms_bounds: dict
+    whole_linkage: dict
+    lqr: dict
+    ff_lqr: dict
+    mpc_ref: tuple
+    timings: dict
+
+
+def output_weight(C: np.ndarray, scale: float) -> np.ndarray:
+    """``Q_k = C_k' C_k / scale^2`` plus a floor of 1e-9 of its largest entry (positive definite)."""
+    Q = np.einsum("kpi,kpj->kij", C, C) / scale ** 2
+    return Q + 1e-9 * np.max(np.abs(Q)) * np.eye(Q.shape[1])
+
+
+def input_weight(r: float, limit: float, n_a: int) -> np.ndarray:
+    """``R = r I / limit^2``: volts measured in units of the limit."""
+    return r * np.eye(n_a) / limit ** 2
+
+
+def _joint(out):
+    return float(np.max(np.abs(out)))
+
+
+def _largest_r_fitting(design_run, limit):
+    """The most aggressive input weight of :data:`R_GRID` whose run stays within `limit`."""
+    for r in R_GRID:
+        gain, run = design_run(r)
+        if np.max(np.abs(run.v)) <= limit:
+            return r, gain, run
+    raise NumericalError(f"no LQR weight in the grid keeps the voltages within {limit:g} V")
+
+
+def make_design(cfg: Config, st: Settings, progress=print) -> Design:
+    """Bounds, LQR, FF + LQR and MPC reference on the design model (the paper mesh)."""
+    cfg = stiffness_damped(cfg)
+    limit = cfg.control.actuator_limit_V
+    S, h = st.plant_subintervals, st.hold
+    if h < 1 or S % h:
+        raise InputError(f"hold {h} must divide the plant subintervals {S}")
+    timings = {}
+    t0 = time.perf_counter()
+    model = build_model(cfg, "paper")
+    fine = held_input_maps(model, S)
+    coarse = coarsen(fine, h)
+    C_mid = midpoint_output(model, S)
+    cyc = affine_cycle(fine, C_mid, h)
+    open_peak = _joint(cyc.free)
+    timings["maps_s"] = time.perf_counter() - t0
+    progress(f"bound: LP and QP at {', '.join('unlimited' if x is None else f'{x:g} V' for x in st.bound_limits)}")
+    bounds, rms_bounds = {}, {}
+    t0 = time.perf_counter()
+    for lim in st.bound_limits:
+        bounds[lim] = min_peak(cyc, lim)
+    timings["lp_s"] = (time.perf_counter() - t0) / len(st.bound_limits)
+    t0 = time.perf_counter()
+    for lim in st.bound_limits:
+        rms_bounds[lim] = min_rms(cyc, lim)
+    timings["qp_s"] = (time.perf_counter() - t0) / len(st.bound_limits)
+    whole = whole_linkage(model, fine, h, bounds, limit)
+    # LQR: weights on the midpoint at the controller boundaries
+    Q = output_weight(C_mid[::h], open_peak)
+    budget = limit * (1.0 - st.voltage_margin)
+
+    def lqr_run(r, ref=None):
+        gain = periodic_lqr(coarse.Phi, coarse.GD, Q, input_weight(r, limit, coarse.n_inputs))
+        y_ref, v_ref = ref if ref is not None else (np.zeros((coarse.subintervals, coarse.n_states)),
+                                                    np.zeros((coarse.subintervals, coarse.n_inputs)))
+        law = LinearLaw(gain.K, y_ref, v_ref)
+        return gain, march_held(fine, h, law, st.cycles)
+
+    progress("periodic LQR: input weight for the voltage limit")
+    t0 = time.perf_counter()
+    r, gain, _ = _largest_r_fitting(lqr_run, budget)
+    timings["lqr_s"] = time.perf_counter() - t0
+    lqr = {"r": r, "gain": gain, "law": LinearLaw(gain.K, np.zeros((coarse.subintervals, coarse.n_states)),
+                                                   np.zeros((coarse.subintervals, coarse.n_inputs)))}
+    progress(f"optimal feedforward at {st.ff_fraction:g} x limit + LQR")
+    ff = min_peak(cyc, st.ff_fraction * limit)
+    y_ff = periodic_state(coarse, ff.v)[:-1]
+    r_ff, gain_ff, _ = _largest_r_fitting(lambda rr: lqr_run(rr, (y_ff, ff.v)), budget)
+    ff_lqr = {"r": r_ff, "gain": gain_ff, "ff": ff, "law": LinearLaw(gain_ff.K, y_ff, ff.v)}
+    opt = bounds.get(limit) or min_peak(cyc, limit)
+    mpc_ref = (periodic_state(coarse, opt.v)[:-1], opt.v)
+    return Design(cfg, st, model, fine, coarse, C_mid, Q, open_peak, bounds, rms_bounds, whole, lqr,
+                  ff_lqr, mpc_ref, timings)
+
+
+def whole_linkage(model, fine, hold, bounds, limit) -> dict:
+    """What the midpoint's optimal input does to the rest of the linkage, against the input
+    that minimises the mean elastic strain energy over the cycle (a QP, within `limit`):
+    mean strain energy, largest and RMS elastic nodal translation."""
+    S = fine.subintervals
+    R = strain_energy_factor(model, S)
+    Cn = nodal_translation_output(model, S)
+    se_cyc = affine_cycle(fine, R, hold)
+    node_cyc = affine_cycle(fine, Cn, hold)
+
+    def measures(v):
+        se = 0.5 * np.sum(se_cyc.outputs(v) ** 2, axis=1)
+        nodes = np.abs(node_cyc.outputs(v))
+        return {"mean_strain_energy_J": float(np.mean(se)), "peak_nodal_deflection_m": float(np.max(nodes)),
+                "rms_nodal_deflection_m": float(np.sqrt(np.mean(nodes ** 2)))}
+
+    zero = np.zeros((S // hold, fine.n_inputs))
+    mid_opt = bounds.get(limit)
+    se_opt = min_rms(se_cyc, limit)
+    out = {"uncontrolled": measures(zero), "strain_energy_optimal": measures(se_opt.v)}
+    if mid_opt is not None:
+        out["midpoint_peak_optimal"] = measures(mid_opt.v)
+    unl = bounds.get(None)
+    if unl is not None:
+        out["midpoint_nulled_unlimited"] = measures(unl.v)
+    return out
+
+
+# --- plants -----------------------------------------------------------------------------
+@dataclass
+class NativePlant:
+    """A native plant for the sampled-data controllers: maps, outputs, measurement."""
+
+    name: str
+    model: object
+    maps: object
+    C_mid: np.ndarray
+    C_sens: np.ndarray
+    state_map: np.ndarray | None
+    noise: float
+    rng: np.random.Generator
+
+    def measure(self, k, y):
+        """The design-model state and the noisy sensor voltages at plant boundary k."""
+        x = y if self.state_map is None else self.state_map @ y
+        z = self.C_sens[k] @ y
+        if self.noise:
+            z = z + self.noise * self.rng.standard_normal(z.shape)
+        return Measurement(x, z)
+
+
+def native_plant(name: str, d: Design, mesh, noise: float, seed: int) -> NativePlant:
+    """The design model itself (``mesh == "paper"``) or the native model on other nodes."""
+    S = d.st.plant_subintervals
+    if mesh == "paper":
+        model, maps, T = d.model, d.fine, None
+    else:
+        model = build_model(d.cfg, mesh)
+        maps = held_input_maps(model, S)
+        idx = common_dofs(model.mesh, d.model.mesh)
+        Nf, Nc = model.n_dof, d.model.n_dof
+        T = np.zeros((2 * Nc, 2 * Nf))
+        T[np.arange(Nc), idx] = 1.0
+        T[Nc + np.arange(Nc), Nf + idx] = 1.0
+    return NativePlant(name, model, maps, midpoint_output(model, S), sensor_output(model, S), T, noise,
+                       np.random.default_rng(seed))
+
+
+def fine_mesh(cfg: Config):
+    """The mesh of the spillover plant: the Exudyn plant's nodes (paper nodes + patch ends)."""
+    return mesh_from_stations(exudyn_paper_stations(cfg), "paper+patch-ends")
+
+
+# --- metrics ----------------------------------------------------------------------------
+def settling_time(t, mid, period) -> float:
+    """First time after which the midpoint stays within :data:`SETTLING_BAND` of the steady
+    joint peak around its steady cycle (the last cycle, repeated periodically), s."""
+    n_cyc = int(round(t[-1] / period))
+    last = t >= t[-1] - period * (1 - 1e-9)
+    ref_t, ref = t[last] - (n_cyc - 1) * period, mid[last]
+    phase = np.mod(t, period)
+    steady = np.stack([np.interp(phase, ref_t, ref[:, j], period=period) for j in range(2)], 1)
+    dev = np.max(np.abs(mid - steady), axis=1)
+    band = SETTLING_BAND * np.max(np.abs(ref))
+    out = np.nonzero(dev > band)[0]
+    return 0.0 if out.size == 0 else float(t[min(out[-1] + 1, len(t) - 1)])
+
+
+def patch_capacitance(cfg: Config, patch) -> float:
+    """Capacitance of an actuator pair (F): its two PZT layers in parallel, each
+    ``xi33^T A / h`` with the free permittivity of the parameter file (Table 2)."""
+    return 2.0 * cfg.permittivity(cfg.patch_material(patch)) * patch.length * patch.width / patch.layer_thickness
+
+
+def electrical_power(cfg: Config, v_cycle: np.ndarray, period: float) -> float:
+    """Mean absolute electrical power ``|v i|``, ``i = C dv/dt``, over one cycle of sampled
+    voltages (n, n_a), summed over the actuators (W). Between samples the voltage moves
+    monotonically from ``v0`` to ``v1`` (a held voltage jumps), drawing
+    ``int |v| C dv = C |v1 |v1| - v0 |v0|| / 2``."""
+    Cp = np.array([patch_capacitance(cfg, p) for p in cfg.actuators])
+    v = np.concatenate([v_cycle, v_cycle[:1]], axis=0)
+    energy = Cp * np.sum(np.abs(np.diff(v * np.abs(v), axis=0)), axis=0) / 2
+    return float(np.sum(energy) / period)
+
+
+def row_metrics(cfg, t, mid, v, saturated, period, open_peak, bound_reduction) -> dict:
+    """The table's columns from a marched run (time grid t, midpoint (n, 2), voltages (n, n_a)).
+
+    ``fraction_of_bound_reduction``: the row's reduction of the steady joint peak against
+    the plant's own uncontrolled `open_peak`, over the bound's reduction on the design model.
+    """
+    last = t >= t[-1] - period * (1 - 1e-9)
+    prev = (t >= t[-1] - 2 * period * (1 - 1e-9)) & ~last
+    body = mid[last][:-1]
+    joint = float(np.max(np.abs(body)))
+    red = 1.0 - joint / open_peak
+    return {
+        "steady_peak_m": {"x": float(np.max(np.abs(body[:, 0]))), "y": float(np.max(np.abs(body[:, 1])))},
+        "steady_rms_m": {"x": float(np.sqrt(np.mean(body[:, 0] ** 2))), "y": float(np.sqrt(np.mean(body[:, 1] ** 2)))},
+        "steady_joint_peak_m": joint,
+        "steady_change_last_cycle": float(abs(joint - np.max(np.abs(mid[prev]))) / max(joint, 1e-300)),
+        "reduction_of_joint_peak": float(red),
+        "fraction_of_bound_reduction": float(red / bound_reduction),
+        "settling_time_s": settling_time(t, mid, period),
+        "max_abs_voltage_V": float(np.max(np.abs(v))),
+        "saturated_fraction": float(np.mean(saturated)),
+        "electrical_power_W": electrical_power(cfg, v[last][:-1], period),
+    }
+
+
+def fd_floquet(step, y0: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Floquet multipliers of a (piecewise) linear one-cycle map ``step`` about its periodic
+    point ``y0``, from a forward-difference Jacobian with steps ``1e-6 scale`` (exact for a
+    linear map up to round-off; for a clipped or constrained loop, the local linearisation
+    with the active set of the steady cycle)."""
+    base = step(y0)
+    J = np.empty((y0.size, y0.size))
+    for i in range(y0.size):
+        e = np.zeros_like(y0)
+        e[i] = 1e-6 * scale[i]
+        J[:, i] = (step(y0 + e) - base) / e[i]
+    return np.linalg.eigvals(J)
+
+
+# --- rows ---------------------------------------------------------------------------------
+ROWS = ("uncontrolled", "paper_clipped", "paper_unclipped", "lqr", "ff_lqr", "mpc", "observer_mpc", "bound")
+LABELS = {
+    "uncontrolled": "uncontrolled",
+    "paper_clipped": "paper's controller, clipped at the limit",
+    "paper_unclipped": "paper's controller, unclipped",
+    "lqr": "periodic LQR",
+    "ff_lqr": "optimal feedforward + LQR",
+    "mpc": "MPC (tracks the bound's cycle)",
+    "observer_mpc": "observer-based MPC (PVDF sensors, Kalman filter)",
+    "bound": "the bound: optimal periodic input, open loop",
+}
+
+
+def policy_of(d: Design, name: str):
+    """A fresh sampled-data policy for row `name` (None for the paper's rows)."""
+    limit = d.cfg.control.actuator_limit_V
+    Sc, na = d.coarse.subintervals, d.coarse.n_inputs
+    if name == "uncontrolled":
+        return periodic_policy(np.zeros((Sc, na)))
+    if name == "bound":
+        return periodic_policy(d.mpc_ref[1])
+    if name == "lqr":
+        return d.lqr["law"]
+    if name == "ff_lqr":
+        return d.ff_lqr["law"]
+    if name in ("mpc", "observer_mpc"):
+        mpc = MPCPolicy(mpc_phases(d), *d.mpc_ref, limit)
+        if name == "mpc":
+            return mpc
+        Cs = sensor_output(d.model, d.st.plant_subintervals)[:: d.st.hold]
+        kf = design_filter(d.coarse, Cs, d.st.sensor_noise_V, d.st.disturbance_V)
+        return ObserverPolicy(d.coarse, Cs, kf, mpc)
+    return None
+
+
+_PHASES = {}
+
+
+def mpc_phases(d: Design):
+    """The MPC's condensed QPs (built once per design)."""
+    key = id(d)
+    if key not in _PHASES:
+        _PHASES.clear()
+        _PHASES[key] = condense(d.coarse.Phi, d.coarse.GD, d.Q,
+                                input_weight(d.lqr["r"], d.cfg.control.actuator_limit_V, d.coarse.n_inputs),
+                                d.lqr["gain"].P, d.st.horizon)
+    return _PHASES[key]
+
+
+def _metrics(d: Design, name, t, mid, v, sat, open_peak) -> dict:
+    """:func:`row_metrics` against the plant's uncontrolled peak (the run's own for the
+    uncontrolled row; the design model's when not given)."""
+    if open_peak is None:
+        open_peak = _joint(mid[t >= t[-1] - d.cfg.operation.period * (1 - 1e-9)]) if name == "uncontrolled" \
+            else d.open_peak
+    return row_metrics(d.cfg, t, mid, v, sat, d.cfg.operation.period, open_peak, bound_reduction(d))
+
+
+def bound_reduction(d: Design) -> float:
+    """The bound's reduction of the steady joint peak at the actuator limit (design model)."""
+    return 1.0 - d.bounds[d.cfg.control.actuator_limit_V].value / d.open_peak
+
+
+def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | None = None,
+                   floquet: bool = True) -> dict:
+    """March row `name` on a native plant; its metrics and time series.
+
+    `open_peak` is the plant's uncontrolled steady joint peak (default: the design model's).
+    """
+    cfg, st = d.cfg, d.st
+    limit = cfg.control.actuator_limit_V
+    S, T = st.plant_subintervals, cfg.operation.period
+    t0 = time.perf_counter()
+    if name.startswith("paper"):
+        if plant.state_map is not None:
+            raise InputError("the paper's controller runs on the design plant only")
+        lim = limit if name == "paper_clipped" else None
+        prop = precompute(d.model, S, control=True, path="full")
+        r = march(prop, st.cycles, lim)
+        k = np.arange(r.q.shape[0]) % S
+        mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(d.model, np.arange(S) * 2 * np.pi / S)[k], r.q)
+        v, sat = r.voltages, r.saturated
+
+        def step(y):
+            rr = march(prop, 1, lim, y0=y)
+            return np.concatenate([rr.dq[-1], rr.q[-1]])
+        y_end = np.concatenate([r.dq[-1], r.q[-1]])
+        solve_times = None
+    else:
+        pol = policy_of(d, name)
+        run = march_held(plant.maps, st.hold, pol, st.cycles, limit=limit, measure=plant.measure)
+        k = np.arange(run.y.shape[0]) % S
+        mid = np.einsum("nij,nj->ni", plant.C_mid[k], run.y)
+        v, sat = run.v, run.saturated
+        y_end = run.y[-1]
+        solve_times = getattr(pol, "solve_times", None) or getattr(getattr(pol, "law", None), "solve_times", None)
+        observer = isinstance(pol, ObserverPolicy)
+
+        def step(y):
+            if observer:
+                n = plant.maps.n_states
+                pol.prior = y[n:].copy()
+                rr = march_held(plant.maps, st.hold, pol, 1, y0=y[:n], limit=limit, measure=noiseless)
+                return np.concatenate([rr.y[-1], pol.prior])
+            return march_held(plant.maps, st.hold, pol, 1, y0=y, limit=limit, measure=noiseless).y[-1]
+
+        def noiseless(kk, y):
+            x = y if plant.state_map is None else plant.state_map @ y
+            return Measurement(x, plant.C_sens[kk] @ y)
+        if observer:
+            est = np.array(pol.estimates)
+            mid_est = np.einsum("kij,kj->ki", d.C_mid[:: st.hold][np.arange(len(est)) % d.coarse.subintervals], est)
+            true = mid[:: st.hold][: len(est)]
+            last = slice(len(est) - d.coarse.subintervals, len(est))
+            observer_error = float(np.sqrt(np.mean((mid_est[last] - true[last]) ** 2) / np.mean(true[last] ** 2)))
+            y_end = np.concatenate([y_end, pol.prior])
+    wall = time.perf_counter() - t0
+    t = np.arange(mid.shape[0]) * T / S
+    m = _metrics(d, name, t, mid, v, sat, open_peak)
+    m["wall_time_s"] = wall
+    if not name.startswith("paper") and observer:
+        m["observer_midpoint_error_rel_rms"] = observer_error
+    if solve_times:
+        m["qp_solve_time_s"] = {"median": float(np.median(solve_times)), "p95": float(np.percentile(solve_times, 95)),
+                                "max": float(np.max(solve_times)), "budget_per_step": T / d.coarse.subintervals}
+    if floquet:
+        # the one-cycle map about the last marched state (the steady cycle's start)
+        scale = np.abs(y_end) + 1e-3 * np.max(np.abs(y_end)) + 1e-300
+        mu = fd_floquet(step, y_end, scale)
+        m["floquet_max_abs"] = float(np.max(np.abs(mu)))
+    else:
+        mu = None
+    return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v, "floquet": mu}
+
+
+def observer_error_multipliers(d: Design) -> np.ndarray:
+    """Floquet multipliers of the Kalman filter's prior error on the design model,
+    ``e_{k+1} = A_k (I - L_k C_k) e_k``."""
+    Cs = sensor_output(d.model, d.st.plant_subintervals)[:: d.st.hold]
+    kf = design_filter(d.coarse, Cs, d.st.sensor_noise_V, d.st.disturbance_V)
+    A = d.coarse.Phi
+    return np.linalg.eigvals(monodromy_of(A - A @ kf.K @ Cs))
+
+
+def spillover(d: Design, plant: NativePlant, closed: np.ndarray) -> dict:
+    """Decay of every plant mode in the observer-based loop against open loop (spillover).
+
+    `closed` are the multipliers of the closed loop's one-cycle map (plant state + observer
+    prior, from its Jacobian). They are paired with the open-loop plant's and the observer
+    error's multipliers (optimal assignment by distance); for each plant multiplier the
+    decay-rate ratio ``ln|mu_cl| / ln|mu_ol|`` says how the loop changed that mode's
+    damping (< 1: damping taken away). Plant multipliers are ranked by open-loop ``|mu|``
+    (stiffness damping: by frequency): the first ``2 N_design`` belong to modes the design
+    model has, the rest to the plant's unmodelled higher modes.
+    """
+    mu_ol = np.linalg.eigvals(monodromy_of(plant.maps.Phi))
+    order = np.argsort(-np.abs(mu_ol))
+    mu_ol = mu_ol[order]
+    ref = np.concatenate([mu_ol, observer_error_multipliers(d)])
+    r, c = linear_sum_assignment(np.abs(ref[:, None] - closed[None, :]))
+    paired = np.empty_like(ref)
+    paired[r] = closed[c]
+    n_p = mu_ol.size
+    with np.errstate(divide="ignore"):
+        ratio = np.log(np.abs(paired[:n_p])) / np.log(np.abs(mu_ol))
+    nd = d.coarse.n_states
+    out = {"closed_loop_max_abs": float(np.max(np.abs(closed))),
+           "open_loop_max_abs": float(np.max(np.abs(mu_ol))),
+           "decay_ratio_min_modelled": float(np.min(ratio[:nd])),
+           "decay_ratio_min_unmodelled": float(np.min(ratio[nd:])) if n_p > nd else None,
+           "open_loop_abs_mu_unmodelled_max": float(np.max(np.abs(mu_ol[nd:]))) if n_p > nd else None,
+           "closed_loop_abs_mu_unmodelled_max": float(np.max(np.abs(paired[nd:n_p]))) if n_p > nd else None}
+    return out
+
+
+# --- Exudyn rows ------------------------------------------------------------------------
+def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict:
+    """March row `name` on the Exudyn plant (the paper's rows with their continuous loop
+    evaluated inside Newton, the others with their held voltages)."""
+    import exudyn_model as ex
+
+    from crosscheck.control_exudyn import run_held
+
+    cfg, st = d.cfg, d.st
+    limit = cfg.control.actuator_limit_V
+    T, S = cfg.operation.period, st.plant_subintervals
+    Sc = d.coarse.subintervals
+    t0 = time.perf_counter()
+    if name.startswith("paper"):
+        prop = precompute(d.model, S, control=True, path="full")
+        lim = limit if name == "paper_clipped" else None
+        r = ex.simulate_closed_loop(cfg, prop.Fy, prop.v2, limit=lim, cycles=float(st.paper_exudyn_cycles),
+                                    steps_per_cycle=Sc * st.exudyn_substeps)
+        t, mid, v = r.time, r.coupler_mid, r.actuator_voltages
+        k = np.floor(np.mod(r.crank_angle, 2 * np.pi) / (2 * np.pi) * S).astype(int) % S
+        raw = np.einsum("nai,ni->na", prop.Fy[k], np.concatenate([r.qdot, r.q], axis=1)) + prop.v2[k]
+        sat = np.max(np.abs(raw), axis=1) > limit * (1 + CLIP_TOL) if lim is not None else np.zeros(len(t), bool)
+    else:
+        run = run_held(cfg, policy_of(d, name), st.cycles, Sc, st.exudyn_substeps, limit)
+        t, mid, v, sat = run.time, run.coupler_mid, run.voltages, run.saturated
+    m = _metrics(d, name, t, mid, v, sat, open_peak)
+    m["wall_time_s"] = time.perf_counter() - t0
+    return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v}
+
+
+# --- the study ----------------------------------------------------------------------------
+def bound_table(d: Design) -> list:
+    """The bound at every limit of the settings: peak (LP) and RMS (QP) problems."""
+    out = []
+    for lim, opt in d.bounds.items():
+        q = d.rms_bounds[lim]
+        out.append({"limit_V": lim, "peak_bound_m": opt.value, "peak_reduction": 1.0 - opt.value / d.open_peak,
+                    "peak_optimum_max_abs_voltage_V": float(np.max(np.abs(opt.v))),
+                    "peak_optimum_peak_m": {"x": float(np.max(np.abs(opt.outputs[:, 0]))),
+                                            "y": float(np.max(np.abs(opt.outputs[:, 1])))},
+                    "rms_bound_m": q.value, "rms_optimum_peak_m": _joint(q.outputs)})
+    return out
+
+
+def goal(results: dict, limit: float) -> dict:
+    """Which controllers meet the issue's goal on each plant: within the limit without
+    clipping, >= 90 % of the bound's reduction of the steady joint peak, and settling no
+    slower than the paper's (clipped) controller on that plant."""
+    out = {}
+    for plant, rows in results.items():
+        paper = rows.get("paper_clipped", {}).get("settling_time_s")
+        ok = []
+        for name, m in rows.items():
+            if name in ("uncontrolled", "paper_unclipped", "bound"):
+                continue
+            if (m["saturated_fraction"] == 0.0 and m["max_abs_voltage_V"] <= limit * (1 + CLIP_TOL)
+                    and m["fraction_of_bound_reduction"] >= 0.9
+                    and (paper is None or m["settling_time_s"] <= paper)):
+                ok.append(name)
+        out[plant] = ok
+    return out
+
+
+def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
+    """The whole study: design, bound, every row on every plant.
+
+    Returns ``(results, series)``: a JSON-ready dict and the time series per plant and row.
+    """
+    d = make_design(cfg, st, progress)
+    limit = d.cfg.control.actuator_limit_V
+    plants = {"native": native_plant("native", d, "paper", st.sensor_noise_V, st.seed),
+              "native_fine": native_plant("native_fine", d, fine_mesh(d.cfg), st.sensor_noise_V, st.seed)}
+    rows, series, spill = {}, {}, None
+    for pname, plant in plants.items():
+        rows[pname], series[pname] = {}, {}
+        open_peak = None
+        for name in ROWS:
+            if name.startswith("paper") and plant.state_map is not None:
+                continue
+            progress(f"{pname}: {LABELS[name]}")
+            r = run_native_row(d, plant, name, open_peak)
+            if name == "uncontrolled":
+                open_peak = r["metrics"]["steady_joint_peak_m"]
+            if name == "observer_mpc" and plant.state_map is not None:
+                spill = spillover(d, plant, r["floquet"])
+            rows[pname][name] = r["metrics"]
+            series[pname][name] = r
+    if st.exudyn:
+        rows["exudyn"], series["exudyn"] = {}, {}
+        open_peak = None
+        for name in ROWS:
+            progress(f"exudyn: {LABELS[name]}")
+            r = run_exudyn_row(d, name, open_peak)
+            if name == "uncontrolled":
+                open_peak = r["metrics"]["steady_joint_peak_m"]
+            rows["exudyn"][name] = r["metrics"]
+            series["exudyn"][name] = r
+    results = {
+        "settings": {**asdict(st), "damping_model": d.cfg.model.damping, "damping_ratio": d.cfg.model.damping_ratio,
+                     "crank_speed_rpm": d.cfg.operation.crank_speed_rpm, "actuator_limit_V": limit,
+                     "controller_steps_per_cycle": d.coarse.subintervals,
+                     "controller_step_s": d.coarse.dt, "design_mesh": "paper", "design_dof": d.model.n_dof,
+                     "fine_plant_dof": plants["native_fine"].model.n_dof,
+                     "start": "zero elastic state at crank angle 0, crank at speed"},
+        "design": {"open_loop_joint_peak_m": d.open_peak, "bound": bound_table(d),
+                   "whole_linkage": d.whole_linkage, "lqr_input_weight": d.lqr["r"],
+                   "ff_lqr_input_weight": d.ff_lqr["r"], "ff_limit_V": st.ff_fraction * limit,
+                   "ff_bound_m": d.ff_lqr["ff"].value, "timings_s": d.timings,
+                   "patch_capacitance_F": {p.link: patch_capacitance(d.cfg, p) for p in d.cfg.actuators},
+                   "solvers": {"lp": "highs", "qp": "qpoases", "mpc": "qpoases"}},
+        "rows": rows,
+        "labels": LABELS,
+        "spillover_native_fine": spill,
+        "goal_met_by": goal(rows, limit),
+    }
+    return results, series
