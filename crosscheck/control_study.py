@@ -1,11 +1,14 @@
 """The control study: what three actuators can do within the limit, and which controller gets there.
 
-One design model (the paper mesh) and three plants:
+One design model (by default the native model on the Exudyn plant's nodes: paper nodes +
+patch ends, which removes the paper mesh's 5.5 % stiffness error) and three plants:
 
 * ``native`` — the design model itself (matched);
-* ``native_fine`` — the native model on the Exudyn plant's nodes (paper nodes + patch ends):
-  modes the design model lacks or misplaces (spillover);
-* ``exudyn`` — the independent nonlinear Exudyn linkage.
+* ``native_fine`` — the native model on a finer mesh (every element halved): modes the
+  design model lacks or misplaces (spillover);
+* ``exudyn`` — the independent nonlinear Exudyn linkage. It measures the elastic state at
+  the paper mesh's DOF only, so the full-state rows run on it only with the paper mesh as
+  design model; the sensor-based rows always do.
 
 All use the cross-check's damping model (stiffness-proportional, mode 1 at ``zeta``), the
 only one the Exudyn beams have. Controllers sample at ``S_c = S / hold`` boundaries per
@@ -49,6 +52,8 @@ from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
 class Settings:
     """Run settings of the study (the physics is in the parameter file).
 
+    ``design_mesh`` the design model's nodes: ``"patch-ends"`` (paper nodes + patch ends,
+    the Exudyn plant's nodes) or ``"paper"`` (the paper's 30 DOF, 5.5 % stiff in mode 1);
     ``plant_subintervals`` S per cycle of the native plants; ``hold`` plant subintervals per
     controller step; ``cycles`` marched from the paper's start; ``horizon`` of the MPC in
     controller steps; ``sensor_noise_V`` the RMS noise of each PVDF sensor voltage;
@@ -63,6 +68,7 @@ class Settings:
     """
 
     name: str = "full"
+    design_mesh: str = "patch-ends"
     plant_subintervals: int = 360
     hold: int = 3
     cycles: int = 10
@@ -109,6 +115,7 @@ class Design:
     lqr: dict
     ff_lqr: dict
     mpc_ref: tuple
+    paper_gains: tuple
     timings: dict
 
 
@@ -128,12 +135,28 @@ def _joint(out):
 
 
 def _largest_r_fitting(design_run, limit):
-    """The most aggressive input weight of :data:`R_GRID` whose run stays within `limit`."""
-    for r in R_GRID:
-        gain, run = design_run(r)
-        if np.max(np.abs(run.v)) <= limit:
-            return r, gain, run
-    raise NumericalError(f"no LQR weight in the grid keeps the voltages within {limit:g} V")
+    """The most aggressive input weight of :data:`R_GRID` whose run stays within `limit`
+    (bisection on the grid: the peak voltage falls as the weight grows)."""
+    fits = {}
+
+    def ok(i):
+        if i not in fits:
+            gain, run = design_run(R_GRID[i])
+            fits[i] = (np.max(np.abs(run.v)) <= limit, gain, run)
+        return fits[i][0]
+
+    lo, hi = 0, len(R_GRID) - 1
+    if not ok(hi):
+        raise NumericalError(f"no LQR weight in the grid keeps the voltages within {limit:g} V")
+    if ok(lo):
+        hi = lo
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if ok(mid):
+            hi = mid
+        else:
+            lo = mid
+    return R_GRID[hi], fits[hi][1], fits[hi][2]
 
 
 def make_design(cfg: Config, st: Settings, progress=print) -> Design:
@@ -145,7 +168,7 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
         raise InputError(f"hold {h} must divide the plant subintervals {S}")
     timings = {}
     t0 = time.perf_counter()
-    model = build_model(cfg, "paper")
+    model = build_model(cfg, design_mesh(cfg, st.design_mesh))
     fine = held_input_maps(model, S)
     coarse = coarsen(fine, h)
     C_mid = midpoint_output(model, S)
@@ -187,8 +210,9 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
     ff_lqr = {"r": r_ff, "gain": gain_ff, "ff": ff, "law": LinearLaw(gain_ff.K, y_ff, ff.v)}
     opt = bounds.get(limit) or min_peak(cyc, limit)
     mpc_ref = (periodic_state(coarse, opt.v)[:-1], opt.v)
+    ctrl = precompute(build_model(cfg, "paper"), S, control=True, path="full").controller
     return Design(cfg, st, model, fine, coarse, C_mid, Q, open_peak, bounds, rms_bounds, whole, lqr,
-                  ff_lqr, mpc_ref, timings)
+                  ff_lqr, mpc_ref, (ctrl.Fx, ctrl.v2), timings)
 
 
 def whole_linkage(model, fine, hold, bounds, limit) -> dict:
@@ -243,25 +267,45 @@ class NativePlant:
 
 
 def native_plant(name: str, d: Design, mesh, noise: float, seed: int) -> NativePlant:
-    """The design model itself (``mesh == "paper"``) or the native model on other nodes."""
+    """The design model itself (``mesh is None``) or the native model on finer nodes."""
     S = d.st.plant_subintervals
-    if mesh == "paper":
+    if mesh is None:
         model, maps, T = d.model, d.fine, None
     else:
         model = build_model(d.cfg, mesh)
         maps = held_input_maps(model, S)
-        idx = common_dofs(model.mesh, d.model.mesh)
-        Nf, Nc = model.n_dof, d.model.n_dof
-        T = np.zeros((2 * Nc, 2 * Nf))
-        T[np.arange(Nc), idx] = 1.0
-        T[Nc + np.arange(Nc), Nf + idx] = 1.0
+        T = state_map(model, d.model)
     return NativePlant(name, model, maps, midpoint_output(model, S), sensor_output(model, S), T, noise,
                        np.random.default_rng(seed))
 
 
-def fine_mesh(cfg: Config):
-    """The mesh of the spillover plant: the Exudyn plant's nodes (paper nodes + patch ends)."""
-    return mesh_from_stations(exudyn_paper_stations(cfg), "paper+patch-ends")
+def design_mesh(cfg: Config, spec: str):
+    """The design model's mesh: ``"paper"`` or ``"patch-ends"`` (the Exudyn plant's nodes)."""
+    if spec == "paper":
+        return "paper"
+    if spec == "patch-ends":
+        return mesh_from_stations(exudyn_paper_stations(cfg), "paper+patch-ends")
+    raise InputError(f"design mesh: expected paper or patch-ends, got {spec!r}")
+
+
+def fine_mesh(cfg: Config, spec: str):
+    """The spillover plant's mesh: the next finer one (patch-ends for a paper design; every
+    element of the patch-ends mesh halved for a patch-ends design)."""
+    if spec == "paper":
+        return design_mesh(cfg, "patch-ends")
+    st = exudyn_paper_stations(cfg)
+    return mesh_from_stations({k: np.sort(np.concatenate([s, 0.5 * (s[:-1] + s[1:])])) for k, s in st.items()},
+                              "patch-ends-bisected")
+
+
+def state_map(fine_model, coarse_model) -> np.ndarray:
+    """``(2 N_c, 2 N_f)``: picks the coarse model's state {q', q} out of the fine model's."""
+    idx = common_dofs(fine_model.mesh, coarse_model.mesh)
+    Nf, Nc = fine_model.n_dof, coarse_model.n_dof
+    T = np.zeros((2 * Nc, 2 * Nf))
+    T[np.arange(Nc), idx] = 1.0
+    T[Nc + np.arange(Nc), Nf + idx] = 1.0
+    return T
 
 
 # --- metrics ----------------------------------------------------------------------------
@@ -394,6 +438,16 @@ def _metrics(d: Design, name, t, mid, v, sat, open_peak) -> dict:
     return row_metrics(d.cfg, t, mid, v, sat, d.cfg.operation.period, open_peak, bound_reduction(d))
 
 
+def paper_gains_on(d: Design, model) -> tuple:
+    """The paper's controller (designed on the paper mesh, as the paper does) as gains on
+    the physical state of `model` (zero on the DOF the paper mesh lacks)."""
+    Fx, v2 = d.paper_gains
+    pm = build_model(d.cfg, "paper")
+    if tuple(model.dof_names) == tuple(pm.dof_names):
+        return Fx, v2
+    return np.einsum("kai,ij->kaj", Fx, state_map(model, pm)), v2
+
+
 def bound_reduction(d: Design) -> float:
     """The bound's reduction of the steady joint peak at the actuator limit (design model)."""
     return 1.0 - d.bounds[d.cfg.control.actuator_limit_V].value / d.open_peak
@@ -413,7 +467,7 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
         if plant.state_map is not None:
             raise InputError("the paper's controller runs on the design plant only")
         lim = limit if name == "paper_clipped" else None
-        prop = precompute(d.model, S, control=True, path="full")
+        prop = precompute(d.model, S, control=True, path="full", gains=paper_gains_on(d, d.model))
         r = march(prop, st.cycles, lim)
         k = np.arange(r.q.shape[0]) % S
         mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(d.model, np.arange(S) * 2 * np.pi / S)[k], r.q)
@@ -525,13 +579,13 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     Sc = d.coarse.subintervals
     t0 = time.perf_counter()
     if name.startswith("paper"):
-        prop = precompute(d.model, S, control=True, path="full")
+        Fx, v2 = d.paper_gains
         lim = limit if name == "paper_clipped" else None
-        r = ex.simulate_closed_loop(cfg, prop.Fy, prop.v2, limit=lim, cycles=float(st.paper_exudyn_cycles),
+        r = ex.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=float(st.paper_exudyn_cycles),
                                     steps_per_cycle=Sc * st.exudyn_substeps)
         t, mid, v = r.time, r.coupler_mid, r.actuator_voltages
         k = np.floor(np.mod(r.crank_angle, 2 * np.pi) / (2 * np.pi) * S).astype(int) % S
-        raw = np.einsum("nai,ni->na", prop.Fy[k], np.concatenate([r.qdot, r.q], axis=1)) + prop.v2[k]
+        raw = np.einsum("nai,ni->na", Fx[k], np.concatenate([r.qdot, r.q], axis=1)) + v2[k]
         sat = np.max(np.abs(raw), axis=1) > limit * (1 + CLIP_TOL) if lim is not None else np.zeros(len(t), bool)
     else:
         run = run_held(cfg, policy_of(d, name), st.cycles, Sc, st.exudyn_substeps, limit)
@@ -539,6 +593,18 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     m = _metrics(d, name, t, mid, v, sat, open_peak)
     m["wall_time_s"] = time.perf_counter() - t0
     return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v}
+
+
+#: Rows that read the design model's full state.
+FULL_STATE = ("lqr", "ff_lqr", "mpc")
+
+
+def exudyn_measures_state(d: Design) -> bool:
+    """Whether the Exudyn plant provides the design model's state: it measures the state at
+    the paper mesh's DOF only (``exudyn_model.native_state``)."""
+    from exudyn_model import native_dof_names
+
+    return tuple(native_dof_names(d.cfg)) == tuple(d.model.dof_names)
 
 
 # --- the study ----------------------------------------------------------------------------
@@ -581,8 +647,9 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
     """
     d = make_design(cfg, st, progress)
     limit = d.cfg.control.actuator_limit_V
-    plants = {"native": native_plant("native", d, "paper", st.sensor_noise_V, st.seed),
-              "native_fine": native_plant("native_fine", d, fine_mesh(d.cfg), st.sensor_noise_V, st.seed)}
+    plants = {"native": native_plant("native", d, None, st.sensor_noise_V, st.seed),
+              "native_fine": native_plant("native_fine", d, fine_mesh(d.cfg, st.design_mesh), st.sensor_noise_V,
+                                          st.seed)}
     rows, series, spill = {}, {}, None
     for pname, plant in plants.items():
         rows[pname], series[pname] = {}, {}
@@ -602,6 +669,8 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
         rows["exudyn"], series["exudyn"] = {}, {}
         open_peak = None
         for name in ROWS:
+            if name in FULL_STATE and not exudyn_measures_state(d):
+                continue
             progress(f"exudyn: {LABELS[name]}")
             r = run_exudyn_row(d, name, open_peak)
             if name == "uncontrolled":
@@ -612,7 +681,7 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
         "settings": {**asdict(st), "damping_model": d.cfg.model.damping, "damping_ratio": d.cfg.model.damping_ratio,
                      "crank_speed_rpm": d.cfg.operation.crank_speed_rpm, "actuator_limit_V": limit,
                      "controller_steps_per_cycle": d.coarse.subintervals,
-                     "controller_step_s": d.coarse.dt, "design_mesh": "paper", "design_dof": d.model.n_dof,
+                     "controller_step_s": d.coarse.dt, "design_dof": d.model.n_dof,
                      "fine_plant_dof": plants["native_fine"].model.n_dof,
                      "start": "zero elastic state at crank angle 0, crank at speed"},
         "design": {"open_loop_joint_peak_m": d.open_peak, "bound": bound_table(d),

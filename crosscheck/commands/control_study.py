@@ -48,8 +48,10 @@ def report_markdown(res: dict) -> str:
         "# Control study",
         "",
         f"Crank speed {st['crank_speed_rpm']:g} rpm, damping `{st['damping_model']}` (zeta {st['damping_ratio']:g}), "
-        f"actuator limit +-{lim:g} V. Design model: the paper mesh ({st['design_dof']} DOF); plants: `native` (the "
-        f"design model), `native_fine` (the Exudyn plant's nodes, {st['fine_plant_dof']} DOF: spillover), `exudyn`. "
+        f"actuator limit +-{lim:g} V. Design model: mesh `{st['design_mesh']}` ({st['design_dof']} DOF); plants: "
+        f"`native` (the design model), `native_fine` (a finer mesh, {st['fine_plant_dof']} DOF: spillover), `exudyn` "
+        "(the full-state rows only where it measures the design model's state). The paper's controller is designed on "
+        "the paper mesh, as in the paper. "
         f"Controllers sample {st['controller_steps_per_cycle']} times per cycle "
         f"(every {st['controller_step_s'] * 1e3:.3f} ms) and hold their voltages; the paper's controller acts "
         "continuously. Every row starts from the paper's start (zero elastic state at crank angle 0) and is marched "
