@@ -43,7 +43,7 @@ from native_model.periodic_plant import (
     CLIP_TOL, LinearLaw, Measurement, affine_cycle, coarsen, held_input_maps, march_held, midpoint_output,
     nodal_translation_output, periodic_policy, periodic_state, sensor_output, strain_energy_factor,
 )
-from native_model.simulation import coupler_midpoint_operator, march, precompute
+from native_model.simulation import march, precompute
 
 from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
 
@@ -464,13 +464,11 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
     S, T = st.plant_subintervals, cfg.operation.period
     t0 = time.perf_counter()
     if name.startswith("paper"):
-        if plant.state_map is not None:
-            raise InputError("the paper's controller runs on the design plant only")
         lim = limit if name == "paper_clipped" else None
-        prop = precompute(d.model, S, control=True, path="full", gains=paper_gains_on(d, d.model))
+        prop = precompute(plant.model, S, control=True, path="full", gains=paper_gains_on(d, plant.model))
         r = march(prop, st.cycles, lim)
         k = np.arange(r.q.shape[0]) % S
-        mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(d.model, np.arange(S) * 2 * np.pi / S)[k], r.q)
+        mid = np.einsum("nij,nj->ni", plant.C_mid[k][:, :, plant.model.n_dof:], r.q)
         v, sat = r.voltages, r.saturated
 
         def step(y):
@@ -655,8 +653,6 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
         rows[pname], series[pname] = {}, {}
         open_peak = None
         for name in ROWS:
-            if name.startswith("paper") and plant.state_map is not None:
-                continue
             progress(f"{pname}: {LABELS[name]}")
             r = run_native_row(d, plant, name, open_peak)
             if name == "uncontrolled":
