@@ -40,8 +40,9 @@ from native_model.optimal_input import min_peak, min_rms
 from native_model.parameters import Config
 from native_model.periodic_lqr import monodromy_of, periodic_lqr
 from native_model.periodic_plant import (
-    CLIP_TOL, LinearLaw, Measurement, affine_cycle, coarsen, held_input_maps, march_held, midpoint_output,
-    nodal_translation_output, periodic_policy, periodic_state, sensor_output, strain_energy_factor,
+    CLIP_TOL, LinearLaw, Measurement, affine_cycle, coarsen, held_input_maps, march_held,
+    midpoint_output, nodal_translation_output, periodic_policy, periodic_state, sensor_output,
+    strain_energy_factor,
 )
 from native_model.simulation import march, precompute
 
@@ -63,8 +64,7 @@ class Settings:
     designs keep free on the design plant (for model error on the other plants);
     ``exudyn_substeps`` Exudyn time steps per controller step; ``paper_exudyn_cycles`` the
     cycles of the paper's controller on Exudyn (its loop is evaluated inside every Newton
-    iteration and costs tens of seconds per cycle); ``bound_limits`` the limits of the
-    bound table (None = unlimited).
+    iteration); ``bound_limits`` the limits of the bound table (None = unlimited).
     """
 
     name: str = "full"
@@ -117,6 +117,7 @@ class Design:
     mpc_ref: tuple
     paper_gains: tuple
     timings: dict
+    phases: list | None = None
 
 
 def output_weight(C: np.ndarray, scale: float) -> np.ndarray:
@@ -415,18 +416,13 @@ def policy_of(d: Design, name: str):
     return None
 
 
-_PHASES = {}
-
-
 def mpc_phases(d: Design):
-    """The MPC's condensed QPs (built once per design)."""
-    key = id(d)
-    if key not in _PHASES:
-        _PHASES.clear()
-        _PHASES[key] = condense(d.coarse.Phi, d.coarse.GD, d.Q,
-                                input_weight(d.lqr["r"], d.cfg.control.actuator_limit_V, d.coarse.n_inputs),
-                                d.lqr["gain"].P, d.st.horizon)
-    return _PHASES[key]
+    """The MPC's condensed QPs (built once per design, kept on it)."""
+    if d.phases is None:
+        d.phases = condense(d.coarse.Phi, d.coarse.GD, d.Q,
+                            input_weight(d.lqr["r"], d.cfg.control.actuator_limit_V, d.coarse.n_inputs),
+                            d.lqr["gain"].P, d.st.horizon)
+    return d.phases
 
 
 def _metrics(d: Design, name, t, mid, v, sat, open_peak) -> dict:

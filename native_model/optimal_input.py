@@ -159,7 +159,7 @@ def _bounds(n: int, limit: float | None):
     return -b * np.ones(n), b * np.ones(n)
 
 
-def min_peak(cyc: AffineCycle, limit: float | None, weights: np.ndarray | None = None) -> OptimalInput:
+def min_peak(cyc: AffineCycle, limit: float | None) -> OptimalInput:
     """The periodic input minimising the largest |output| over the steady cycle (LP, HiGHS).
 
     Parameters
@@ -168,13 +168,10 @@ def min_peak(cyc: AffineCycle, limit: float | None, weights: np.ndarray | None =
         Steady outputs as an affine function of the input.
     limit : float or None
         ``|v| <= limit`` (V) on every actuator and subinterval; None for no limit.
-    weights : numpy.ndarray, optional
-        ``(p,)`` scales each output before the max is taken (default 1).
     """
     S, p, m = cyc.G.shape
-    w = np.ones(p) if weights is None else np.asarray(weights, float)
-    f = (cyc.free * w).reshape(-1)
-    G = (cyc.G * w[None, :, None]).reshape(S * p, m)
+    f = cyc.free.reshape(-1)
+    G = cyc.G.reshape(S * p, m)
     s = max(np.max(np.abs(f)), 1e-300)
     Gs, fs = G * (VOLT_SCALE / s), f / s
     one = np.ones((S * p, 1))
@@ -185,7 +182,7 @@ def min_peak(cyc: AffineCycle, limit: float | None, weights: np.ndarray | None =
                       np.r_[-inf, -fs], np.r_[-fs, inf], np.r_[lbv, 0.0], np.r_[ubv, np.inf])
     v = sol.x[:m].reshape(S // cyc.hold, -1) * VOLT_SCALE
     out = cyc.outputs(v)
-    return OptimalInput("peak", limit, v, float(np.max(np.abs(out * w))), out, sol)
+    return OptimalInput("peak", limit, v, float(np.max(np.abs(out))), out, sol)
 
 
 def min_rms(cyc: AffineCycle, limit: float | None) -> OptimalInput:

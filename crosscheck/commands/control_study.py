@@ -14,8 +14,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from native_model.errors import InputError
 
 from crosscheck.commands._common import add_config_option, config_of, print_json, to_jsonable, write_atomic
@@ -211,6 +209,4 @@ def run(args) -> int:
                       f"{m['settling_time_s']:.3f} s, max |V| {m['max_abs_voltage_V']:.0f} V")
         print(f"goal met by: {res['goal_met_by']}")
         print("wrote " + ", ".join(paths), file=sys.stderr)
-    if not np.isfinite(res["design"]["open_loop_joint_peak_m"]):
-        return 3
     return 0
