@@ -44,7 +44,7 @@ from native_model.periodic_plant import (
     midpoint_output, nodal_translation_output, periodic_policy, periodic_state, sensor_output,
     strain_energy_factor,
 )
-from native_model.simulation import march, precompute
+from native_model.simulation import coupler_midpoint_operator, march, precompute
 
 from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
 
@@ -463,9 +463,10 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
         lim = limit if name == "paper_clipped" else None
         prop = precompute(plant.model, S, control=True, path="full", gains=paper_gains_on(d, plant.model))
         r = march(prop, st.cycles, lim)
-        k = np.arange(r.q.shape[0]) % S
-        mid = np.einsum("nij,nj->ni", plant.C_mid[k][:, :, plant.model.n_dof:], r.q)
-        v, sat = r.voltages, r.saturated
+        # the response's own sample grid (boundaries or dense output)
+        Cq = coupler_midpoint_operator(plant.model, np.mod(r.crank_angle, 2 * np.pi))
+        mid = np.einsum("nij,nj->ni", Cq, r.q)
+        v, sat, t_paper = r.voltages, r.saturated, r.time
 
         def step(y):
             rr = march(prop, 1, lim, y0=y)
@@ -501,7 +502,7 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
             observer_error = float(np.sqrt(np.mean((mid_est[last] - true[last]) ** 2) / np.mean(true[last] ** 2)))
             y_end = np.concatenate([y_end, pol.prior])
     wall = time.perf_counter() - t0
-    t = np.arange(mid.shape[0]) * T / S
+    t = t_paper if name.startswith("paper") else np.arange(mid.shape[0]) * T / S
     m = _metrics(d, name, t, mid, v, sat, open_peak)
     m["wall_time_s"] = wall
     if not name.startswith("paper") and observer:
