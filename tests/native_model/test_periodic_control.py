@@ -90,9 +90,10 @@ def test_mpc_with_inactive_constraints_equals_lqr(design):
 
 def test_kalman_filter_converges_to_the_true_state(design):
     """Matched model, zero sensor noise: the estimate of a plant started away from the
-    filter's prior converges to the true state (error below 1e-8 of the initial error
-    after 20 cycles), under LQR feedback on the estimate; a filter with zero gains (open
-    loop prediction) converges only at the plant's own rate."""
+    filter's prior converges to the true state (error below 1e-8 of the initial error after
+    60 cycles: the filter's slowest error multiplier is ~0.7 per cycle), under LQR feedback
+    on the estimate; a filter whose sensor model is 5 % off does not converge (the check can
+    fail)."""
     model, fine, c, Q, R, g = design
     Cs = sensor_output(model, S)[::HOLD]
     kf = design_filter(c, Cs, sensor_noise_V=0.01, disturbance_V=10.0)
@@ -100,14 +101,13 @@ def test_kalman_filter_converges_to_the_true_state(design):
     Cs_fine = sensor_output(model, S)
     y0 = np.random.default_rng(3).standard_normal(c.n_states) * 1e-4
 
-    def error_ratio(gain):
-        obs = ObserverPolicy(c, Cs, gain, law)
-        run = march_held(fine, HOLD, obs, 20, y0=y0, measure=lambda k, y: Measurement(None, Cs_fine[k] @ y))
+    def error_ratio(C_filter):
+        obs = ObserverPolicy(c, C_filter, kf, law)
+        run = march_held(fine, HOLD, obs, 60, y0=y0, measure=lambda k, y: Measurement(None, Cs_fine[k] @ y))
         est = np.array(obs.estimates)
         true = run.y[:-1:HOLD]
         err = np.linalg.norm(est - true, axis=1)
         return err[-1] / err[0]
 
-    assert error_ratio(kf) < 1e-8
-    blind = type(kf)(kf.P, np.zeros_like(kf.K), kf.cycles)
-    assert error_ratio(blind) > 1e-6
+    assert error_ratio(Cs) < 1e-8
+    assert error_ratio(1.05 * Cs) > 1e-3
