@@ -2,8 +2,11 @@
 
 Each module in :mod:`crosscheck.commands` defines ``add_parser(subparsers)`` (which sets
 ``func`` on its parser) and ``run(args) -> int``. Bad input (an
-:class:`~native_model.errors.InputError`) is printed as one line on stderr and exits 2;
-a numerical failure (:class:`~native_model.errors.NumericalError`) exits 3.
+:class:`~native_model.errors.InputError`, a usage error, an output location that cannot be
+written) is printed as one line on stderr and exits 2; a numerical failure
+(:class:`~native_model.errors.NumericalError`) exits 3; Ctrl-C exits 130 with one line,
+also when a library turned the interrupt into an error of its own (see
+:mod:`native_model.interrupt`), and nothing is renamed into place after it.
 """
 
 from __future__ import annotations
@@ -16,10 +19,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import errno  # noqa: E402
 import importlib  # noqa: E402
 import pkgutil  # noqa: E402
 import sys  # noqa: E402
 
+from native_model import interrupt  # noqa: E402
 from native_model.errors import InputError, NumericalError, ProblemTooLarge  # noqa: E402
 
 import crosscheck.commands as _commands  # noqa: E402
@@ -66,22 +71,70 @@ def input_error_message(exc: InputError, flags: dict) -> str:
     return text
 
 
+class _ClosedStream:
+    """Stands for a standard output that was closed before the run: writing is an error."""
+
+    def write(self, text):
+        raise OSError(errno.EBADF, "standard output is closed")
+
+    def flush(self):
+        pass
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at the null device (nothing more to write, no error at exit)."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, AttributeError, ValueError):
+        pass
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexlink`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if sys.stdout is None:
+        sys.stdout = _ClosedStream()
+    interrupt.install()
+    where = f"flexlink {args.command}"
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        interrupt.check()  # an interrupt that a library swallowed still stops the run
+        return code
+    except KeyboardInterrupt:
+        return _interrupted(where)
     except InputError as exc:
-        print(f"flexlink {args.command}: error: {input_error_message(exc, args._flags)}",
-              file=sys.stderr)
+        if interrupt.requested():
+            return _interrupted(where)
+        print(f"{where}: error: {input_error_message(exc, args._flags)}", file=sys.stderr)
         return 2
     except NumericalError as exc:
-        print(f"flexlink {args.command}: numerical failure: {exc}", file=sys.stderr)
+        if interrupt.requested():
+            return _interrupted(where)
+        print(f"{where}: numerical failure: {exc}", file=sys.stderr)
         return 3
     except BrokenPipeError:  # stdout piped into a reader that stopped early (e.g. `head`)
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _quiet_stdout()
         return 1
+    except OSError as exc:
+        if interrupt.requested():
+            return _interrupted(where)
+        if exc.errno not in (errno.EBADF, errno.ENOSPC, errno.EIO):
+            raise
+        _quiet_stdout()
+        print(f"{where}: error: cannot write the output: {exc.strerror}", file=sys.stderr)
+        return 2
+    except Exception:
+        if interrupt.requested():
+            return _interrupted(where)
+        raise
+
+
+def _interrupted(where: str) -> int:
+    print(f"{where}: interrupted", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

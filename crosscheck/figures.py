@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from crosscheck.commands._common import write_atomic  # noqa: E402
+from crosscheck.outputs import write_atomic  # noqa: E402
 
 STYLES = {"crank": "-.", "coupler": "-", "follower": ":"}
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from crosscheck import figures as figs
-from crosscheck.commands._common import to_jsonable, write_atomic
+from crosscheck.outputs import json_text, write_atomic
 
 
 def _fig_frequencies(fr: dict, out: Path) -> Path:
@@ -180,7 +180,7 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
            "", f"Native / Exudyn wall time for the same steady uncontrolled cycle: {tm['ratio_native_to_exudyn']:.3g}.", "",
            "## Versions", "", _table([[k, v] for k, v in results["versions"].items()], ["package", "version"]), ""]
     write_atomic(out / "report.md", "\n".join(md) + "\n")
-    write_atomic(out / "results.json", json.dumps(to_jsonable(results), indent=2) + "\n")
+    write_atomic(out / "results.json", json_text(results))
     return [out / "report.md", out / "results.json", *figures]
 
 

@@ -41,7 +41,7 @@ import numpy as np
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config, config_from_dict
 
-from crosscheck.commands._common import to_jsonable, write_atomic
+from crosscheck.outputs import to_jsonable, write_atomic
 
 #: The key of the crank speed; a sweep over it draws harmonics that move with the parameter.
 SPEED_KEY = "operation.crank_speed_rpm"

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crosscheck.commands._common import write_atomic
+from crosscheck.outputs import write_atomic
 from crosscheck.figures import plt, save
 from crosscheck.sweep import SPEED_KEY, STEP_TOLERANCE, TRUST_LEVELS
 

@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from crosscheck.commands._common import add_config_option, config_of, print_json
+from crosscheck.commands._common import add_config_option, config_of
+from crosscheck.outputs import print_json
 
 #: The steady-cycle accuracy target of the benchmark (relative to the coupler-midpoint peak).
 STEADY_TOLERANCE = 3e-4

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from crosscheck.commands._common import add_config_option, config_of, print_json
+from crosscheck.commands._common import add_config_option, config_of
+from crosscheck.outputs import OutputSet, print_json
 
 
 def add_parser(sub) -> None:
@@ -22,7 +23,9 @@ def run(args) -> int:
     from crosscheck.scenarios import FULL, QUICK
 
     cfg = config_of(args)
-    results, paths = run_crosscheck(cfg, QUICK if args.quick else FULL, Path(args.out))
+    with OutputSet(args.out) as out:  # the folder is checked and locked before computing
+        results, paths = run_crosscheck(cfg, QUICK if args.quick else FULL, out.path)
+        paths = [out.target / Path(p).name for p in paths]
     failed = [c["name"] for c in results["checks"] if not c["passed"]]
     if args.json:
         print_json(results)

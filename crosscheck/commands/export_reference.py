@@ -6,11 +6,11 @@ import sys
 import time
 from pathlib import Path
 
-from native_model.errors import InputError
 from native_model.reference_export import compute_bundle
 from reference_bundle.files import bundle_files, validate_schema
 
-from crosscheck.commands._common import add_config_option, config_of, write_atomic
+from crosscheck.commands._common import add_config_option, config_of
+from crosscheck.outputs import check_output_file, file_pair
 
 DEFAULT_OUT = Path("reference_bundle.json")
 
@@ -28,15 +28,14 @@ def add_parser(sub) -> None:
 
 def export_reference(cfg, out: Path) -> tuple[Path, Path]:
     """Compute and write the bundle of `cfg` to `out` (JSON) and its ``.npz`` beside it."""
-    out = Path(out)
-    if out.suffix != ".json":
-        raise InputError(f"--out: expected a .json file name, got {str(out)!r}")
-    npz = out.with_suffix(".npz")
+    out = check_output_file(out, ".json")
+    npz = check_output_file(out.with_suffix(".npz"))
     meta, arrays = compute_bundle(cfg, npz.name)
     text, data = bundle_files(meta, arrays)
     validate_schema(meta, out)
-    write_atomic(npz, data)          # the archive first: the JSON names it and holds its hash
-    write_atomic(out, text)
+    with file_pair(npz, out) as write:   # the archive first: the JSON names it and holds its hash
+        write(npz, data)
+        write(out, text)
     return out, npz
 
 

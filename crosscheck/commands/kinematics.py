@@ -7,7 +7,8 @@ import numpy as np
 from native_model.kinematics import FourBar
 from native_model.parameters import LINK_NAMES
 
-from crosscheck.commands._common import add_config_option, angles_rad, config_of, finite_float, print_json
+from crosscheck.commands._common import add_config_option, angles_rad, config_of, finite_float
+from crosscheck.outputs import print_json
 
 
 def add_parser(sub) -> None:

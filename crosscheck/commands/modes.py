@@ -8,8 +8,9 @@ from native_model.errors import InputError
 from native_model.mesh import parse_mesh_spec
 
 from crosscheck.commands._common import (
-    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float, print_json,
+    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float,
 )
+from crosscheck.outputs import print_json
 
 
 def add_parser(sub) -> None:

@@ -1,13 +1,13 @@
 """``flexlink simulate``: time response of the example, uncontrolled and/or controlled.
 
 Writes ``DIR/results.json``, ``DIR/timeseries.npz`` and the figures ``DIR/fig3_response.png``
-and ``DIR/fig4_voltages.png`` (each written under a temporary name, then renamed).
+and ``DIR/fig4_voltages.png``, as one set: all of them into a temporary sibling folder that
+replaces DIR whole when the run has finished (:class:`crosscheck.outputs.OutputSet`).
 """
 
 from __future__ import annotations
 
 import io
-import json
 import sys
 from pathlib import Path
 
@@ -16,8 +16,9 @@ import numpy as np
 from native_model.errors import InputError
 
 from crosscheck.commands._common import (
-    add_config_option, add_mesh_option, checked_mesh, config_of, print_json, to_jsonable, write_atomic,
+    add_config_option, add_mesh_option, checked_mesh, config_of,
 )
+from crosscheck.outputs import OutputSet, json_text, print_json
 from crosscheck.progress import progress_factory
 
 
@@ -43,12 +44,11 @@ def add_parser(sub) -> None:
 
 
 def write_outputs(out: Path, results: dict, series: dict, figures) -> list[Path]:
-    """Write results.json, timeseries.npz and figures into `out` atomically."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "results.json", json.dumps(to_jsonable(results), indent=2) + "\n")
+    """Write results.json, timeseries.npz and the figures into the folder `out`."""
+    (out / "results.json").write_text(json_text(results))
     buf = io.BytesIO()
     np.savez_compressed(buf, **series)
-    write_atomic(out / "timeseries.npz", buf.getvalue())
+    (out / "timeseries.npz").write_bytes(buf.getvalue())
     return [out / "results.json", out / "timeseries.npz", *figures(out)]
 
 
@@ -102,13 +102,14 @@ def run(args) -> int:
         raise InputError(f"--cycles: expected a positive integer, got {args.cycles}")
     args.mesh = checked_mesh(args, cfg, args.subintervals or cfg.simulation.subintervals)
     progress = None if args.json else progress_factory("cycles")
-    if args.solver == "exudyn":
-        from crosscheck.exudyn_outputs import exudyn_simulate_outputs
+    with OutputSet(args.out) as out:  # the folder is checked and locked before computing
+        if args.solver == "exudyn":
+            from crosscheck.exudyn_outputs import exudyn_simulate_outputs
 
-        results, series, figures = exudyn_simulate_outputs(cfg, args, progress)
-    else:
-        results, series, figures = native_outputs(cfg, args, progress)
-    paths = write_outputs(Path(args.out), results, series, figures)
+            results, series, figures = exudyn_simulate_outputs(cfg, args, progress)
+        else:
+            results, series, figures = native_outputs(cfg, args, progress)
+        paths = [out.target / p.name for p in write_outputs(out.path, results, series, figures)]
     if args.json:
         print_json(results)
     else:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from native_model.errors import InputError
 
-from crosscheck.commands._common import add_config_option, config_of, print_json
+from crosscheck.commands._common import add_config_option, config_of
+from crosscheck.outputs import print_json
 from crosscheck.progress import progress_factory
 
 

@@ -21,7 +21,7 @@ from reference_bundle.diagnose import diagnoses
 from reference_bundle.files import DEFAULT_REFERENCE, load_bundle
 from reference_bundle.spec import STAGES
 
-from crosscheck.commands._common import print_json
+from crosscheck.outputs import print_json
 
 
 def add_parser(sub) -> None:

@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from crosscheck.cli import main
-from crosscheck.commands._common import write_atomic
+from crosscheck.outputs import write_atomic
 from reference_bundle.files import DEFAULT_REFERENCE, bundle_files, quantity_entry
 from reference_bundle.spec import SPECS
 

@@ -21,7 +21,7 @@ import scipy.linalg
 from scipy.optimize import brentq
 from scipy.special import mathieu_a, mathieu_b
 
-from crosscheck.commands._common import to_jsonable
+from crosscheck.outputs import to_jsonable
 from crosscheck.sweep import (
     SPEED_KEY, SweepSpec, campbell_crossings, frozen_range, grid, parse_param, point_id, run_sweep,
     unstable_ranges, with_point,
