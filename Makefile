@@ -1,11 +1,12 @@
-# The two ways to start: `make run` (the main job) and `make test` (the test suite).
-# Both create .venv if it is absent and install the project into it.
+# The two ways to start: `make run` (the main job) and `make test` (lint + the whole test
+# suite, what CI runs). `make test-fast` skips the Exudyn and slow tests (a quick check while
+# editing). All create .venv if it is absent and install the project into it.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test install clean mutation
+.PHONY: run test test-fast lint install clean mutation
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,8 +21,14 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/flexlink crosscheck --out results/crosscheck
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: lint
 	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not exudyn and not slow"
 
 # Mutation testing of the physics modules (not CI: hours for all ~4700 mutants on 2 cores).
 # MUTANTS restricts the run to mutant names (globs), e.g. MUTANTS='native_model.control.*'.

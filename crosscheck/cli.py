@@ -24,10 +24,9 @@ import importlib  # noqa: E402
 import pkgutil  # noqa: E402
 import sys  # noqa: E402
 
+import crosscheck.commands as _commands  # noqa: E402
 from native_model import interrupt  # noqa: E402
 from native_model.errors import InputError, NumericalError, ProblemTooLarge  # noqa: E402
-
-import crosscheck.commands as _commands  # noqa: E402
 
 
 class _Parser(argparse.ArgumentParser):

@@ -7,11 +7,10 @@ import sys
 import time
 from importlib import metadata
 
-from native_model.parameters import Config
-
 from crosscheck import checks as ck
 from crosscheck import scenarios as sc
 from crosscheck.report import write_report
+from native_model.parameters import Config
 
 
 def versions() -> dict:

@@ -26,18 +26,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
 from native_model.assembly import assemble, build_model
 from native_model.cycle_metrics import cycle_metrics, last_cycle, peak_rms
 from native_model.errors import InputError, NumericalError
+from native_model.geometric import dynamic_steady_state
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
-from native_model.geometric import dynamic_steady_state
 from native_model.simulation import (
-    coupler_midpoint_operator, march, precompute, steady_state, without_control,
+    coupler_midpoint_operator,
+    march,
+    precompute,
+    steady_state,
+    without_control,
 )
-
-from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
 
 
 @dataclass(frozen=True)

@@ -38,10 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from crosscheck.outputs import to_jsonable, write_atomic
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config, config_from_dict
-
-from crosscheck.outputs import to_jsonable, write_atomic
 
 #: The key of the crank speed; a sweep over it draws harmonics that move with the parameter.
 SPEED_KEY = "operation.crank_speed_rpm"
@@ -167,6 +166,7 @@ class SweepSpec:
                 raise InputError(f"--{name.replace('_', '-')}: expected a positive integer")
 
     def as_dict(self) -> dict:
+        """The settings as a plain dict (field name -> value)."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
@@ -261,9 +261,9 @@ def exudyn_cycles_needed(cfg: Config, f_min_hz: float) -> int:
 
 def exudyn_point(cfg: Config, spec: SweepSpec, f_min_hz: float) -> tuple[dict, dict]:
     """Exudyn's uncontrolled steady cycle and the NRMSE of each native variant against it."""
+    from crosscheck.scenarios import QUICK, uncontrolled_response
     from native_model.cycle_metrics import peak_rms
     from native_model.parameters import with_overrides
-    from crosscheck.scenarios import QUICK, uncontrolled_response
 
     cycles = spec.exudyn_cycles or exudyn_cycles_needed(cfg, f_min_hz)
     st = replace(QUICK, response_mesh=spec.exudyn_mesh, subintervals=spec.exudyn_subintervals,

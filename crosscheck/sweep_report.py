@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crosscheck.outputs import write_atomic
 from crosscheck.figures import plt, save
+from crosscheck.outputs import write_atomic
 from crosscheck.sweep import SPEED_KEY, STEP_TOLERANCE, TRUST_LEVELS
 
 

@@ -21,7 +21,10 @@ from exudyn_model.analysis import (
 from exudyn_model.build import build_beam, build_cantilever, build_linkage
 from exudyn_model.feedback import CallableFeedback, FeedbackLaw, FeedbackLoop, PeriodicStateFeedback
 from exudyn_model.measure import (
-    coupler_midpoint, native_mode_shape, native_state, sensor_voltages,
+    coupler_midpoint,
+    native_mode_shape,
+    native_state,
+    sensor_voltages,
 )
 from exudyn_model.mesh import link_mesh, native_dof_names
 from exudyn_model.model import ExudynModel

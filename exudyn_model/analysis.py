@@ -6,13 +6,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from native_model.errors import InputError
-from native_model.parameters import Config
-
 from exudyn_model.build import build_linkage
 from exudyn_model.feedback import CallableFeedback, PeriodicStateFeedback
 from exudyn_model.measure import coupler_midpoint, native_mode_shape, native_state, sensor_voltages
 from exudyn_model.solve import eigen, integrate, solve_static
+from native_model.errors import InputError
+from native_model.parameters import Config
 
 #: Default time steps per crank cycle (T/2000).
 STEPS_PER_CYCLE = 2000

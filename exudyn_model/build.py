@@ -13,20 +13,27 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
 
-from native_model.errors import InputError
-from native_model.kinematics import FourBar
-from native_model.parameters import LINK_NAMES, Config, Section
-
 from exudyn_model.feedback import (
-    ActuatorCouples, FeedbackLoop, PeriodicStateFeedback, add_feedback_object,
+    ActuatorCouples,
+    FeedbackLoop,
+    PeriodicStateFeedback,
+    add_feedback_object,
 )
 from exudyn_model.measure import RigidMotion, native_state_map, probes
 from exudyn_model.mesh import (
-    LinkMesh, _translation_label, elements_per_link, link_mesh, native_dof_names, native_nodes,
+    LinkMesh,
+    _translation_label,
+    elements_per_link,
+    link_mesh,
+    native_dof_names,
+    native_nodes,
     patch_index,
 )
 from exudyn_model.model import Beam, CrankDrive, ExudynModel
 from exudyn_model.piezo import actuator_moment_per_volt
+from native_model.errors import InputError
+from native_model.kinematics import FourBar
+from native_model.parameters import LINK_NAMES, Config, Section
 
 
 def _add_beam(mbs, mesh: LinkMesh, origin, angle: float, beta: float):

@@ -36,9 +36,8 @@ from typing import Callable, Protocol
 import exudyn.itemInterface as eii
 import numpy as np
 
-from native_model.errors import InputError, NumericalError
-
 from exudyn_model.measure import NativeStateMap
+from native_model.errors import InputError, NumericalError
 
 #: Forward-difference step of :class:`CallableFeedback`: ``h_i = EPS * max(|x_i|, FLOOR)``
 #: (Exudyn's own rule for numerical Jacobians: relative 1e-7, minimum coordinate size 0.01).

@@ -16,10 +16,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from exudyn_model.piezo import sensor_gains
 from native_model.kinematics import FourBar
 from native_model.parameters import LINK_NAMES
-
-from exudyn_model.piezo import sensor_gains
 
 if TYPE_CHECKING:
     from exudyn_model.model import ExudynModel

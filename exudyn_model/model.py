@@ -35,11 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exudyn_model.measure import NativeStateMap, Probes, RigidMotion
+from exudyn_model.mesh import LinkMesh
 from native_model.kinematics import FourBar
 from native_model.parameters import Config
-
-from exudyn_model.mesh import LinkMesh
-from exudyn_model.measure import NativeStateMap, Probes, RigidMotion
 
 
 @dataclass(frozen=True)

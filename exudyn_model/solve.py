@@ -8,9 +8,8 @@ import time
 import exudyn as exu
 import numpy as np
 
-from native_model.errors import NumericalError
-
 from exudyn_model.model import ExudynModel
+from native_model.errors import NumericalError
 
 #: Generalized-alpha spectral radius at infinite frequency: damps the kHz axial/element
 #: modes numerically while keeping the low modes' period and damping (brief: 0.8-0.9).

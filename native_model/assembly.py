@@ -29,8 +29,16 @@ from native_model.element import EndMasses, PiezoCoupling, Segment, element_cons
 from native_model.errors import InputError, NumericalError
 from native_model.kinematics import FourBar
 from native_model.lincomb import (
-    ROTATION_PARTS, Lincomb, Pattern, RotatedBlock, RotatedSide, dense_lincomb,
-    matrix_block_columns, matrix_lincomb, rotation_factors, side_block_columns,
+    ROTATION_PARTS,
+    Lincomb,
+    Pattern,
+    RotatedBlock,
+    RotatedSide,
+    dense_lincomb,
+    matrix_block_columns,
+    matrix_lincomb,
+    rotation_factors,
+    side_block_columns,
 )
 from native_model.mesh import Mesh, build_mesh
 from native_model.parameters import Config, beam_section, layer_faces, patch_section

@@ -31,7 +31,6 @@ from scipy.linalg.lapack import dgbtrs as _dgbtrs
 
 from native_model.errors import NumericalError
 
-
 _S6 = np.sqrt(6.0)
 #: Radau IIA nodes and coefficients (Hairer & Wanner, Solving ODEs II, Table IV.5.6).
 RADAU_C = np.array([(4.0 - _S6) / 10.0, (4.0 + _S6) / 10.0, 1.0])

@@ -29,11 +29,21 @@ import numpy as np
 import scipy.linalg
 
 from native_model.assembly import (
-    LinkageModel, StiffnessTerm, assemble, build_structure, rotation,
+    LinkageModel,
+    StiffnessTerm,
+    assemble,
+    build_structure,
+    rotation,
 )
 from native_model.errors import InputError, NumericalError
 from native_model.simulation import (
-    CyclePropagators, Response, SteadyState, march, monodromy, precompute, without_control,
+    CyclePropagators,
+    Response,
+    SteadyState,
+    march,
+    monodromy,
+    precompute,
+    without_control,
 )
 
 #: The settings of ``model.geometric_stiffness``.

@@ -26,8 +26,8 @@ from native_model.element import PiezoCoupling, local_matrices
 from native_model.modes import complex_modes, frozen_modes
 from native_model.parameters import Config
 from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
-from reference_bundle.files import quantity_entry
 from native_model.terms import assembled_terms, element_terms, term_constants
+from reference_bundle.files import quantity_entry
 from reference_bundle.spec import FORMAT_NAME, FORMAT_VERSION, QUANTITIES, TERMS_OF, term_name
 
 #: Crank angles of the assembly, mode and controller stages: every 30 deg samples the

@@ -42,7 +42,10 @@ import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
 from native_model.assembly import (
-    LinkageModel, assemble, point_displacement, stiffness_damping_coefficient,
+    LinkageModel,
+    assemble,
+    point_displacement,
+    stiffness_damping_coefficient,
 )
 from native_model.collocation import RADAU_C, FactoredSteps, lagrange_weights, radau_maps
 from native_model.control import ModalController

@@ -23,8 +23,15 @@ from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config
 from native_model.simulation import (
-    SCHEMES, CyclePropagators, Response, closed_loop_poles, coupler_midpoint_operator, march,
-    precompute, steady_state, without_control,
+    SCHEMES,
+    CyclePropagators,
+    Response,
+    closed_loop_poles,
+    coupler_midpoint_operator,
+    march,
+    precompute,
+    steady_state,
+    without_control,
 )
 
 

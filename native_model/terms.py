@@ -37,7 +37,11 @@ import numpy as np
 
 from native_model.assembly import LinkageModel, assemble, build_structure, element_inputs
 from native_model.element import (
-    ElementConstants, EndMasses, Segment, element_constants_many, local_matrices,
+    ElementConstants,
+    EndMasses,
+    Segment,
+    element_constants_many,
+    local_matrices,
 )
 
 #: The fields of :class:`ElementConstants` that mass contributes to (the joint masses'

@@ -1,0 +1,1 @@
+"""The ``flexlink`` subcommands: one module each, registered by :mod:`crosscheck.cli`."""

@@ -31,6 +31,7 @@ STEADY_STEPS = (60, 90, 120, 180, 240, 360)
 
 
 def add_parser(sub) -> None:
+    """Register ``bench``."""
     p = sub.add_parser("bench", help="time the native model against its targets (medians of repeated runs)")
     add_config_option(p)
     p.add_argument("--repeats", type=int, default=5, help="runs per timing (median reported)")
@@ -95,8 +96,8 @@ def steady_target(cfg, repeats: int, exudyn_cycles: int, exudyn_steps: int) -> d
 
 def cost_vs_dof(cfg, meshes, steps: int, repeats: int) -> dict:
     """Uncontrolled steady-state cost (model, steps, periodic solve) against the DOF."""
-    from native_model.assembly import build_model
     from crosscheck.scenarios import stiffness_damped
+    from native_model.assembly import build_model
 
     c = stiffness_damped(cfg)
     rows = {}
@@ -142,6 +143,7 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
 
 
 def run(args) -> int:
+    """Run ``flexlink bench``; return the exit status."""
     cfg = config_of(args)
     res = bench(cfg, args.repeats, args.meshes, args.exudyn_cycles, args.steps_per_cycle)
     if args.json:

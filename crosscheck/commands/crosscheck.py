@@ -10,6 +10,7 @@ from crosscheck.outputs import OutputSet, print_json
 
 
 def add_parser(sub) -> None:
+    """Register ``crosscheck``."""
     p = sub.add_parser("crosscheck", help="cross-check the native model against Exudyn; write a report")
     add_config_option(p)
     p.add_argument("--quick", action="store_true", help="coarser meshes, fewer angles and cycles (CI)")
@@ -19,6 +20,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """Run ``flexlink crosscheck``; return the exit status."""
     from crosscheck.run import run_crosscheck
     from crosscheck.scenarios import FULL, QUICK
 

@@ -6,11 +6,10 @@ import sys
 import time
 from pathlib import Path
 
-from native_model.reference_export import compute_bundle
-from reference_bundle.files import bundle_files, validate_schema
-
 from crosscheck.commands._common import add_config_option, config_of
 from crosscheck.outputs import check_output_file, file_pair
+from native_model.reference_export import compute_bundle
+from reference_bundle.files import bundle_files, validate_schema
 
 DEFAULT_OUT = Path("reference_bundle.json")
 

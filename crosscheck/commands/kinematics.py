@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from crosscheck.commands._common import add_config_option, angles_rad, config_of, finite_float
+from crosscheck.outputs import print_json
 from native_model.kinematics import FourBar
 from native_model.parameters import LINK_NAMES
 
-from crosscheck.commands._common import add_config_option, angles_rad, config_of, finite_float
-from crosscheck.outputs import print_json
-
 
 def add_parser(sub) -> None:
+    """Register ``kinematics``."""
     p = sub.add_parser("kinematics", help="rigid-body kinematics at given crank angles")
     add_config_option(p)
     p.add_argument("--angles", nargs="+", type=finite_float, required=True, metavar="DEG",
@@ -47,6 +47,7 @@ def kinematics_report(cfg, angles_deg) -> dict:
 
 
 def run(args) -> int:
+    """Run ``flexlink kinematics``; return the exit status."""
     cfg = config_of(args)
     rep = kinematics_report(cfg, args.angles)
     if args.json:

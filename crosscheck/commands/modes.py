@@ -4,16 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from crosscheck.commands._common import (
+    add_config_option,
+    add_mesh_option,
+    angles_rad,
+    checked_mesh,
+    config_of,
+    finite_float,
+)
+from crosscheck.outputs import print_json
 from native_model.errors import InputError
 from native_model.mesh import parse_mesh_spec
 
-from crosscheck.commands._common import (
-    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float,
-)
-from crosscheck.outputs import print_json
-
 
 def add_parser(sub) -> None:
+    """Register ``modes``."""
     p = sub.add_parser("modes", help="natural frequencies (frozen) or complex modes at speed")
     add_config_option(p)
     p.add_argument("--angles", nargs="+", type=finite_float, required=True, metavar="DEG")
@@ -66,6 +71,7 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
 
 
 def run(args) -> int:
+    """Run ``flexlink modes``; return the exit status."""
     cfg = config_of(args)
     rep = modes_report(cfg, args.angles, args.frozen, checked_mesh(args, cfg), args.count, args.solver)
     if args.json:

@@ -13,16 +13,19 @@ from pathlib import Path
 
 import numpy as np
 
-from native_model.errors import InputError
-
 from crosscheck.commands._common import (
-    add_config_option, add_mesh_option, checked_mesh, config_of,
+    add_config_option,
+    add_mesh_option,
+    checked_mesh,
+    config_of,
 )
 from crosscheck.outputs import OutputSet, json_text, print_json
 from crosscheck.progress import progress_factory
+from native_model.errors import InputError
 
 
 def add_parser(sub) -> None:
+    """Register ``simulate``."""
     p = sub.add_parser("simulate", help="time response over crank cycles (paper's Figs. 3 and 4)")
     add_config_option(p)
     p.add_argument("--control", choices=("off", "on", "both"), default="both")
@@ -53,10 +56,9 @@ def write_outputs(out: Path, results: dict, series: dict, figures) -> list[Path]
 
 
 def native_outputs(cfg, args, progress):
-    from native_model.study import run_study
+    """The results document, time series and figure writer of the native simulation."""
     from crosscheck import figures as figs
-
-    from native_model.study import DEFAULT_TOLERANCE
+    from native_model.study import DEFAULT_TOLERANCE, run_study
 
     tol = DEFAULT_TOLERANCE if args.tolerance is None else args.tolerance
     st = run_study(cfg, args.control, args.cycles, args.subintervals, args.path, args.mesh, progress,
@@ -97,6 +99,7 @@ def native_outputs(cfg, args, progress):
 
 
 def run(args) -> int:
+    """Run ``flexlink simulate``; return the exit status."""
     cfg = config_of(args)
     if args.cycles is not None and args.cycles < 1:
         raise InputError(f"--cycles: expected a positive integer, got {args.cycles}")

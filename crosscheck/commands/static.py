@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+from crosscheck.commands._common import (
+    add_config_option,
+    add_mesh_option,
+    angles_rad,
+    checked_mesh,
+    config_of,
+    finite_float,
+)
+from crosscheck.outputs import print_json
 from native_model.errors import InputError
 from native_model.mesh import parse_mesh_spec
 from native_model.parameters import LINK_NAMES
 
-from crosscheck.commands._common import (
-    add_config_option, add_mesh_option, angles_rad, checked_mesh, config_of, finite_float,
-)
-from crosscheck.outputs import print_json
-
 
 def add_parser(sub) -> None:
+    """Register ``static``."""
     p = sub.add_parser("static", help="static coupler-midpoint response to an actuator voltage")
     add_config_option(p)
     p.add_argument("--angle", type=finite_float, required=True, metavar="DEG")
@@ -45,6 +50,7 @@ def static_report(cfg, angle_deg, actuator, volts, mesh, solver="native") -> dic
 
 
 def run(args) -> int:
+    """Run ``flexlink static``; return the exit status."""
     cfg = config_of(args)
     rep = static_report(cfg, args.angle, args.actuator, args.volts, checked_mesh(args, cfg), args.solver)
     if args.json:

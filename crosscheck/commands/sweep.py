@@ -12,11 +12,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from native_model.errors import InputError
-
 from crosscheck.commands._common import add_config_option, config_of
 from crosscheck.outputs import print_json
 from crosscheck.progress import progress_factory
+from native_model.errors import InputError
 
 
 def _positive(text: str) -> int:
@@ -30,6 +29,7 @@ def _positive(text: str) -> int:
 
 
 def add_parser(sub) -> None:
+    """Register ``sweep``."""
     p = sub.add_parser("sweep", help="Floquet stability, Campbell diagram, peaks and model-form error "
                                      "over a parameter grid (on Dask)")
     add_config_option(p)
@@ -71,6 +71,7 @@ def _int_option(args, name: str):
 
 
 def run(args) -> int:
+    """Run ``flexlink sweep``; return the exit status."""
     from crosscheck.sweep import SweepSpec, parse_param, run_sweep
 
     cfg = config_of(args)

@@ -13,15 +13,18 @@ wrong, printed by the CLI from the :class:`~native_model.errors.InputError`).
 
 from __future__ import annotations
 
+from crosscheck.outputs import print_json
 from native_model.errors import InputError
 from reference_bundle.compare import (
-    align, compare, first_failing_stage, missing_required, summary_counts,
+    align,
+    compare,
+    first_failing_stage,
+    missing_required,
+    summary_counts,
 )
 from reference_bundle.diagnose import diagnoses
 from reference_bundle.files import DEFAULT_REFERENCE, load_bundle
 from reference_bundle.spec import STAGES
-
-from crosscheck.outputs import print_json
 
 
 def add_parser(sub) -> None:

@@ -6,7 +6,6 @@ import sys
 
 import pytest
 
-
 from crosscheck import checks as ck
 from crosscheck import scenarios as sc
 

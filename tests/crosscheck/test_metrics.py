@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 
 from crosscheck.metrics import (
-    lag_by_xcorr, mac_matrix, nrmse, pair_modes, peak_difference, relative_difference, richardson_limit,
+    lag_by_xcorr,
+    mac_matrix,
+    nrmse,
+    pair_modes,
+    peak_difference,
+    relative_difference,
+    richardson_limit,
 )
 
 N = 400

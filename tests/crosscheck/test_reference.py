@@ -10,8 +10,8 @@ import json
 
 import numpy as np
 import pytest
-
 from bundle_tools import run_verify, write_candidate
+
 from crosscheck.cli import main
 from crosscheck.commands.export_reference import export_reference
 from native_model.terms import ASSEMBLY_ONLY, TERM_NAMES

@@ -7,13 +7,11 @@ instability tongue.
 """
 
 import json
-import math
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +21,16 @@ from scipy.special import mathieu_a, mathieu_b
 
 from crosscheck.outputs import to_jsonable
 from crosscheck.sweep import (
-    SPEED_KEY, SweepSpec, campbell_crossings, frozen_range, grid, parse_param, point_id, run_sweep,
-    unstable_ranges, with_point,
+    SPEED_KEY,
+    SweepSpec,
+    campbell_crossings,
+    frozen_range,
+    grid,
+    parse_param,
+    point_id,
+    run_sweep,
+    unstable_ranges,
+    with_point,
 )
 from native_model.errors import InputError
 from native_model.parameters import with_overrides

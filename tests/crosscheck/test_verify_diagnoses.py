@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
-
 from bundle_tools import diagnosis_lines, read_bundle, run_verify, status_of, sums_only, write_candidate
 from independent_candidate import assemble_global_masses, independent_candidate, without_joint_masses
+
 from native_model.assembly import System, build_model
 from native_model.modes import first_order
 from native_model.parameters import with_overrides

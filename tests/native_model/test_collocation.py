@@ -13,7 +13,12 @@ from native_model.assembly import assemble, build_model
 from native_model.collocation import RADAU_C, RADAU_ORDER, lagrange_weights, radau_maps
 from native_model.parameters import with_overrides
 from native_model.simulation import (
-    FactoredCycle, coupler_midpoint_operator, march, monodromy, precompute, steady_state,
+    FactoredCycle,
+    coupler_midpoint_operator,
+    march,
+    monodromy,
+    precompute,
+    steady_state,
 )
 
 

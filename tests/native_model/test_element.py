@@ -16,7 +16,12 @@ import numpy as np
 import pytest
 
 from native_model.element import (
-    EndMasses, PiezoCoupling, Segment, element_constants, element_constants_many, local_matrices,
+    EndMasses,
+    PiezoCoupling,
+    Segment,
+    element_constants,
+    element_constants_many,
+    local_matrices,
 )
 from native_model.symbolic.sample import random_element
 

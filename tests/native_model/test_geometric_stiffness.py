@@ -12,7 +12,11 @@ import pytest
 import scipy.linalg
 
 from native_model.element import (
-    Segment, axial_strain, element_constants, geometric_stiffness, local_matrices,
+    Segment,
+    axial_strain,
+    element_constants,
+    geometric_stiffness,
+    local_matrices,
 )
 
 L, RHOA, EI = 1.0, 0.2025, 37.8

@@ -11,7 +11,11 @@ import pytest
 from native_model.assembly import build_model
 from native_model.optimal_input import kkt_residuals, min_peak, min_rms
 from native_model.periodic_plant import (
-    affine_cycle, held_input_maps, march_held, midpoint_output, periodic_policy,
+    affine_cycle,
+    held_input_maps,
+    march_held,
+    midpoint_output,
+    periodic_policy,
 )
 
 S, HOLD = 48, 2

@@ -8,7 +8,11 @@ import pytest
 
 from native_model.errors import InputError
 from native_model.parameters import (
-    beam_section, config_from_dict, default_config_path, load_config, patch_section,
+    beam_section,
+    config_from_dict,
+    default_config_path,
+    load_config,
+    patch_section,
 )
 
 

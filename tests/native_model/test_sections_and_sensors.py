@@ -15,10 +15,10 @@ energy); the production assembly (``build_model``, ``assemble``) must return
 All integrals below are exact (piecewise polynomials), so only round-off separates the sides.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
-
-from dataclasses import replace
 
 from native_model.assembly import assemble, build_model
 from native_model.mesh import build_mesh

@@ -8,7 +8,7 @@ import pytest
 from native_model.assembly import build_model
 from native_model.control import design, target_poles
 from native_model.modes import complex_modes
-from native_model.simulation import march, monodromy, precompute, steady_state
+from native_model.simulation import march, precompute, steady_state
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,6 @@ the fixed-frame running eigenvalues are also the same at every crank angle.
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from native_model.assembly import assemble, build_model, rotation
 from native_model.element import local_matrices

@@ -19,8 +19,8 @@ quadratic deflection exactly.
 import numpy as np
 import pytest
 
-from native_model.errors import InputError
 from native_model.assembly import build_model
+from native_model.errors import InputError
 from native_model.parameters import beam_section, patch_section
 from native_model.statics import static_displacement, static_response
 
