@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from native_model.errors import NumericalError
+from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes
 
 #: Relative size of an imaginary part that is round-off (voltages, gains): the modal
@@ -76,12 +76,30 @@ class ModalController:
 
 def design(cm: ComplexModes, n_controlled: int, target_damping: float,
            reference_fraction: float) -> ModalController:
-    """Design the controller at every crank angle of `cm`."""
+    """Design the controller at every crank angle of `cm`.
+
+    Raises
+    ------
+    InputError
+        If there is no actuator, or `target_damping` is below the open-loop damping ratio of
+        a controlled mode (the controller would lower that mode's damping).
+    NumericalError
+        If a controlled mode is overdamped or uncontrollable.
+    """
+    if cm.Pi.shape[2] == 0:
+        raise InputError("patches: no actuator patch, and the controller needs at least one "
+                         "(run with control off)")
     if np.any(cm.n_pairs < n_controlled):
         raise NumericalError(f"fewer than {n_controlled} underdamped modes at some crank angle: "
                              "a controlled mode is overdamped")
     c = slice(0, 2 * n_controlled)
     lam_c = cm.lam[:, c]
+    open_loop = -lam_c.real / np.abs(lam_c)
+    if np.any(open_loop > target_damping):
+        k = int(np.argmax(np.max(open_loop, axis=0))) // 2 + 1
+        raise InputError(f"control.target_damping_ratio: {target_damping:g} is below the open-loop "
+                         f"damping ratio of controlled mode {k} (up to {open_loop.max():.4g}): the "
+                         f"controller would lower the damping")
     Pi_c = cm.Pi[:, c, :]
     if np.any(np.all(np.abs(Pi_c) < 1e-300, axis=2)):
         raise NumericalError("a controlled mode has an all-zero row in Pi_c (uncontrollable)")

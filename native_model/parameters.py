@@ -465,11 +465,18 @@ def load_config(path: str | Path | None = None) -> Config:
     InputError
         If the file is missing, not TOML, or any value is invalid.
     """
+    if path is not None and not str(path):
+        raise InputError("empty file name", "config")
     p = Path(path) if path is not None else default_config_path()
+    if p.is_dir():
+        raise InputError(f"{p} is a folder, not a parameter file", "config")
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read config {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{p}: not a text file (byte {exc.start} is not UTF-8); a parameter "
+                         f"file is TOML", "config") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

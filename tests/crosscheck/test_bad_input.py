@@ -125,3 +125,49 @@ def test_error_locations_have_one_form(tmp_path):
     cfg = edited_config(tmp_path, r"^center_mm = 24\.7", "center_mm = 95.0")
     with pytest.raises(InputError, match=r"^patches\[0\] \(crank actuator\): spans"):
         load_config(cfg)
+
+
+def test_a_binary_file_is_not_a_parameter_file(tmp_path, capsys):
+    """Before: a binary garbage config gave a UnicodeDecodeError traceback."""
+    path = tmp_path / "garbage.toml"
+    path.write_bytes(bytes(range(256)) * 4)
+    code, _, err = run_cli(capsys, "kinematics", "--angles", "0", "--config", path)
+    assert_one_line_error(code, err, "--config: ", "not a text file")
+
+
+@pytest.mark.parametrize("name, reason", [("", "empty file name"), (".", "is a folder")])
+def test_an_empty_or_folder_config_name_is_refused(capsys, name, reason):
+    """Before: ``--config ""`` said "Is a directory"."""
+    code, _, err = run_cli(capsys, "kinematics", "--angles", "0", "--config", name)
+    assert_one_line_error(code, err, "--config: ", reason)
+
+
+def _without_actuators(tmp_path):
+    blocks = default_config_path().read_text().split("[[patches]]")
+    kept = [blocks[0]] + [b for b in blocks[1:] if 'kind = "actuator"' not in b]
+    path = tmp_path / "no_actuators.toml"
+    path.write_text("[[patches]]".join(kept))
+    return path
+
+
+def test_control_without_actuators_is_bad_input(tmp_path, capsys):
+    """Before: a configuration with no actuators, run with control, exited 3 (numerical
+    failure); it is the configuration that is wrong, and without control it runs."""
+    cfg = _without_actuators(tmp_path)
+    sim = ("simulate", "--cycles", "1", "--subintervals", "60", "--config", cfg)
+    code, _, err = run_cli(capsys, *sim, "--out", tmp_path / "on")
+    assert_one_line_error(code, err, "no actuator patch", "control off")
+    code, _, err = run_cli(capsys, *sim, "--control", "off", "--out", tmp_path / "off")
+    assert code == 0, err
+
+
+def test_a_target_damping_below_the_open_loop_damping_is_refused(tmp_path, capsys):
+    """Before: a target damping ratio below the open-loop ratio was accepted and the controller
+    lowered the damping (exit 0, no warning). The paper's modes have 0.01 (modal damping,
+    within 1 % at speed); a target of 0.005 must be refused, naming the key."""
+    cfg = edited_config(tmp_path, r"^target_damping_ratio = 0\.03", "target_damping_ratio = 0.005")
+    code, _, err = run_cli(capsys, "simulate", "--cycles", "1", "--subintervals", "60", "--config", cfg,
+                           "--out", tmp_path / "sim")
+    assert_one_line_error(code, err, "control.target_damping_ratio: 0.005 is below the open-loop",
+                          "lower the damping")
+    assert not (tmp_path / "sim").exists()
