@@ -1,5 +1,9 @@
 """Packaging: one parameter file, shipped inside the package with the reference bundle."""
 
+import hashlib
+import importlib.metadata
+import json
+import re
 from pathlib import Path
 
 import reference_bundle
@@ -23,3 +27,15 @@ def test_reference_bundle_and_schema_are_package_data():
     pkg = Path(reference_bundle.__file__).parent
     for path in (DEFAULT_REFERENCE, SCHEMA_PATH, DEFAULT_REFERENCE.with_suffix(".npz")):
         assert path.is_file() and path.parent == pkg / "data", path
+
+
+def test_the_bundle_records_this_version_and_the_changelog_its_archive():
+    """A re-exported bundle (changed results) cannot land without a CHANGELOG entry naming its
+    archive's hash under the version that produced it (the versioning rule of CHANGELOG.md)."""
+    meta = json.loads(DEFAULT_REFERENCE.read_text())
+    assert meta["flexlink_version"] == importlib.metadata.version("flexlink")
+    digest = hashlib.sha256(DEFAULT_REFERENCE.with_suffix(".npz").read_bytes()).hexdigest()
+    assert digest == meta["arrays_sha256"]
+    sections = re.split(r"^## ", (REPO / "CHANGELOG.md").read_text(), flags=re.MULTILINE)
+    entry = [s for s in sections if s.startswith(meta["flexlink_version"] + "\n")]
+    assert entry and digest in entry[0], f"CHANGELOG.md: no entry for {meta['flexlink_version']} with {digest}"
