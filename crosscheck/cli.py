@@ -91,11 +91,13 @@ def _quiet_stdout() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexlink`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    interrupt.install()  # first: importing the commands' libraries takes a while
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        return _interrupted("flexlink")
     if sys.stdout is None:
         sys.stdout = _ClosedStream()
-    interrupt.install()
     where = f"flexlink {args.command}"
     try:
         code = int(args.func(args) or 0)

@@ -74,6 +74,28 @@ class ModalController:
         return np.sort(z, axis=1)[:, ::2]
 
 
+def check_target_damping(cm: ComplexModes, n_controlled: int, target_damping: float) -> None:
+    """Refuse a configured target damping ratio below a controlled mode's open-loop ratio.
+
+    A controller designed for it would lower that mode's damping; the configuration is then
+    wrong, not the design (:func:`design` itself places any poles it is asked for).
+
+    Raises
+    ------
+    InputError
+        Naming ``control.target_damping_ratio``, the mode and its open-loop ratio.
+    """
+    if np.any(cm.n_pairs < n_controlled):
+        return  # an overdamped controlled mode: design() reports it
+    lam_c = cm.lam[:, : 2 * n_controlled]
+    open_loop = -lam_c.real / np.abs(lam_c)
+    if np.any(open_loop > target_damping):
+        k = int(np.argmax(np.max(open_loop, axis=0))) // 2 + 1
+        raise InputError(f"control.target_damping_ratio: {target_damping:g} is below the open-loop "
+                         f"damping ratio of controlled mode {k} (up to {open_loop.max():.4g}): the "
+                         f"controller would lower the damping")
+
+
 def design(cm: ComplexModes, n_controlled: int, target_damping: float,
            reference_fraction: float) -> ModalController:
     """Design the controller at every crank angle of `cm`.
@@ -81,8 +103,7 @@ def design(cm: ComplexModes, n_controlled: int, target_damping: float,
     Raises
     ------
     InputError
-        If there is no actuator, or `target_damping` is below the open-loop damping ratio of
-        a controlled mode (the controller would lower that mode's damping).
+        If there is no actuator.
     NumericalError
         If a controlled mode is overdamped or uncontrollable.
     """
@@ -94,12 +115,6 @@ def design(cm: ComplexModes, n_controlled: int, target_damping: float,
                              "a controlled mode is overdamped")
     c = slice(0, 2 * n_controlled)
     lam_c = cm.lam[:, c]
-    open_loop = -lam_c.real / np.abs(lam_c)
-    if np.any(open_loop > target_damping):
-        k = int(np.argmax(np.max(open_loop, axis=0))) // 2 + 1
-        raise InputError(f"control.target_damping_ratio: {target_damping:g} is below the open-loop "
-                         f"damping ratio of controlled mode {k} (up to {open_loop.max():.4g}): the "
-                         f"controller would lower the damping")
     Pi_c = cm.Pi[:, c, :]
     if np.any(np.all(np.abs(Pi_c) < 1e-300, axis=2)):
         raise NumericalError("a controlled mode has an all-zero row in Pi_c (uncontrollable)")

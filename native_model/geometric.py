@@ -94,6 +94,7 @@ class StrainTable:
     periodic: bool = True
 
     def __call__(self, motion) -> np.ndarray:
+        """The tabulated strains interpolated at the crank angles of `motion`."""
         th = np.asarray(motion.crank_angle, float)
         th = np.mod(th, 2 * np.pi) if self.periodic else th
         kw = {"period": 2 * np.pi} if self.periodic else {}

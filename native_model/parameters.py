@@ -443,7 +443,7 @@ def _format_error(err: ValidationError) -> str:
         return f"{loc}: unknown key"
     if kind == "missing":
         return f"{loc}: missing key"
-    msg = _TYPE_REASONS.get(kind, msg.lower())
+    msg = _TYPE_REASONS.get(kind, msg if kind == "value_error" else msg[:1].lower() + msg[1:])
     got = e.get("input")
     tail = "" if isinstance(got, dict) or got is None or not loc else f" (got {_toml_text(got)})"
     return f"{loc}: {msg}{tail}" if loc else msg

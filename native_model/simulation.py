@@ -48,7 +48,7 @@ from native_model.assembly import (
     stiffness_damping_coefficient,
 )
 from native_model.collocation import RADAU_C, FactoredSteps, lagrange_weights, radau_maps
-from native_model.control import ModalController
+from native_model.control import ModalController, check_target_damping
 from native_model.control import design as design_controller
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, complex_modes, state_space
@@ -214,6 +214,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     if gains is not None and (path != "full" or not control):
         raise InputError("gains need control=True and the full path")
     if control and gains is None and ctrl is None:
+        check_target_damping(cm, nc, cfg.control.target_damping_ratio)
         ctrl = design_controller(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
     N = model.n_dof
     if path == "full":

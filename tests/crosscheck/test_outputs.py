@@ -181,3 +181,23 @@ def test_output_set_rejects_a_file_target(tmp_path):
     with pytest.raises(InputError, match="not a folder") as exc:
         OutputSet(tmp_path / "f")
     assert exc.value.parameter == "out"
+
+
+def test_ctrl_c_while_the_command_starts_is_one_line(tmp_path):
+    """Before: a Ctrl-C while the libraries were still being imported (seconds on a loaded
+    machine) gave a KeyboardInterrupt traceback. The SIGINT arrives while the parser imports
+    the commands' modules."""
+    code = ("import os, signal, sys, time\n"
+            "import crosscheck.cli as cli\n"
+            "real = cli.build_parser\n"
+            "def build_parser():\n"
+            "    os.kill(os.getpid(), signal.SIGINT)\n"
+            "    time.sleep(1)\n"
+            "    return real()\n"
+            "cli.build_parser = build_parser\n"
+            "sys.exit(cli.main(sys.argv[1:]))\n")
+    r = subprocess.run([sys.executable, "-c", code, "simulate", "--out", str(tmp_path / "sim")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 130, r.stderr
+    assert r.stderr == "flexlink: interrupted\n"
+    assert not (tmp_path / "sim").exists()
