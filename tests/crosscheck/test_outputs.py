@@ -30,6 +30,12 @@ def run_cli(capsys, *argv):
     return code, out.out, out.err
 
 
+def last_line(err: str) -> str:
+    """The last line on stderr (a progress bar may come before it); no traceback anywhere."""
+    assert "Traceback" not in err, err
+    return err.strip().splitlines()[-1]
+
+
 def leftovers(folder):
     """Temporary siblings a run may leave (the lock file is meant to stay)."""
     return sorted(p.name for p in folder.iterdir() if p.name.startswith(".") and not p.name.endswith(".lock"))
@@ -63,7 +69,7 @@ def test_an_interrupted_run_leaves_the_previous_output_set_whole(previous_run, c
     out, before = previous_run
     monkeypatch.setattr(figs, "fig3_response", sigint_then(lambda: None))
     code, _, err = run_cli(capsys, *SIM, "--control", "on", "--out", out)
-    assert code == 130 and err == "flexlink simulate: interrupted\n"
+    assert code == 130 and last_line(err) == "flexlink simulate: interrupted"
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert leftovers(out.parent) == []
 
@@ -120,7 +126,7 @@ def test_ctrl_c_swallowed_by_a_library_still_stops_with_130(tmp_path, capsys, mo
 
     monkeypatch.setattr(study, "run_study", lambda cfg, *a, **k: sigint_then(lambda: swallowed(cfg))())
     code, _, err = run_cli(capsys, *SIM, "--out", tmp_path / "sim")
-    assert code == 130 and err == "flexlink simulate: interrupted\n"
+    assert code == 130 and last_line(err) == "flexlink simulate: interrupted"
     assert not (tmp_path / "sim").exists() and leftovers(tmp_path) == []
 
 
