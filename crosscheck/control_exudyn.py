@@ -21,13 +21,17 @@ from dataclasses import dataclass
 import exudyn as exu
 import numpy as np
 
+from exudyn_model import (
+    build_linkage,
+    coupler_midpoint,
+    integrate,
+    native_state,
+    sensor_voltages,
+    stiffness_damping_beta,
+)
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config
 from native_model.periodic_plant import CLIP_TOL, Measurement
-
-from exudyn_model import (
-    build_linkage, coupler_midpoint, integrate, native_state, sensor_voltages, stiffness_damping_beta,
-)
 
 #: Tolerance (in controller steps) when locating the hold interval of a load evaluation time.
 _T_EPS = 1e-6

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
 from native_model.assembly import build_model
 from native_model.errors import InputError, NumericalError
 from native_model.mesh import common_dofs, mesh_from_stations
@@ -40,13 +41,21 @@ from native_model.optimal_input import min_peak, min_rms
 from native_model.parameters import Config
 from native_model.periodic_lqr import monodromy_of, periodic_lqr
 from native_model.periodic_plant import (
-    CLIP_TOL, LinearLaw, Measurement, affine_cycle, coarsen, held_input_maps, march_held,
-    midpoint_output, nodal_translation_output, periodic_policy, periodic_state, sensor_output,
+    CLIP_TOL,
+    LinearLaw,
+    Measurement,
+    affine_cycle,
+    coarsen,
+    held_input_maps,
+    march_held,
+    midpoint_output,
+    nodal_translation_output,
+    periodic_policy,
+    periodic_state,
+    sensor_output,
     strain_energy_factor,
 )
 from native_model.simulation import coupler_midpoint_operator, march, precompute
-
-from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
 
 
 @dataclass(frozen=True)
@@ -565,12 +574,11 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     """March row `name` on the Exudyn plant (the paper's rows with their continuous loop
     evaluated inside Newton, the others with their held voltages)."""
     import exudyn_model as ex
-
     from crosscheck.control_exudyn import run_held
 
     cfg, st = d.cfg, d.st
     limit = cfg.control.actuator_limit_V
-    T, S = cfg.operation.period, st.plant_subintervals
+    S = st.plant_subintervals
     Sc = d.coarse.subintervals
     t0 = time.perf_counter()
     if name.startswith("paper"):

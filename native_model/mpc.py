@@ -109,6 +109,7 @@ class MPCPolicy:
         return -lim - vr, lim - vr
 
     def __call__(self, k: int, meas) -> np.ndarray:
+        """The voltages of step `k` for the measurement `meas`."""
         e0 = np.asarray(meas.state, float) - self.y_ref[k]
         ph = self.phases[k]
         lb, ub = self.bounds(k)

@@ -70,6 +70,7 @@ class ObserverPolicy:
         self.estimates: list[np.ndarray] = []
 
     def __call__(self, k: int, meas: Measurement) -> np.ndarray:
+        """The voltages of step `k` from the estimate updated with `meas`."""
         z = np.asarray(meas.sensors, float)
         est = self.prior + self.L[k] @ (z - self.C[k] @ self.prior)
         v = np.asarray(self.law(k, Measurement(est, None)), float)

@@ -295,4 +295,5 @@ class LinearLaw:
     v_ref: np.ndarray
 
     def __call__(self, c: int, meas: Measurement) -> np.ndarray:
+        """The voltages of step `c` for the measurement `meas`."""
         return self.v_ref[c] - self.K[c] @ (meas.state - self.y_ref[c])

@@ -14,12 +14,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+from crosscheck.commands._common import add_config_option, config_of
+from crosscheck.outputs import print_json, to_jsonable, write_atomic
 from native_model.errors import InputError
-
-from crosscheck.commands._common import add_config_option, config_of, print_json, to_jsonable, write_atomic
 
 
 def add_parser(sub) -> None:
+    """Register ``control-study``."""
     p = sub.add_parser("control-study", help="optimal periodic input (the bound), LQR, MPC, observer; report")
     add_config_option(p)
     p.add_argument("--quick", action="store_true",
@@ -181,6 +182,7 @@ def write_dir(out: Path, res: dict, series: dict) -> list[str]:
 
 
 def run(args) -> int:
+    """Run ``flexlink control-study``; return the exit status."""
     from crosscheck.control_study import FULL, QUICK, run_control_study
 
     cfg = config_of(args)

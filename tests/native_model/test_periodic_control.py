@@ -12,7 +12,13 @@ from native_model.mpc import MPCPolicy, condense
 from native_model.observer import ObserverPolicy, design_filter
 from native_model.periodic_lqr import closed_loop_maps, monodromy_of, periodic_lqr, riccati_cycle
 from native_model.periodic_plant import (
-    LinearLaw, Measurement, coarsen, held_input_maps, march_held, midpoint_output, sensor_output,
+    LinearLaw,
+    Measurement,
+    coarsen,
+    held_input_maps,
+    march_held,
+    midpoint_output,
+    sensor_output,
 )
 
 S, HOLD = 48, 2
