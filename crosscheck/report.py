@@ -8,6 +8,7 @@ import numpy as np
 
 from crosscheck import figures as figs
 from crosscheck.outputs import json_text, write_atomic
+from crosscheck.scenarios import MATCHED
 
 
 def _fig_frequencies(fr: dict, out: Path) -> Path:
@@ -53,15 +54,23 @@ def _fig_convergence(fr: dict, out: Path) -> Path:
     return figs.save(fig, out / "convergence.png")
 
 
+#: Line styles of the native variants in the figures.
+VARIANT_STYLE = {"none": ("b-", "native KED (no geometric stiffness)"),
+                 "quasi_static": ("g-.", "native, quasi-static geometric stiffness"),
+                 "dynamic": ("k-", "native, dynamic geometric stiffness (matched)")}
+
+
 def _fig_response(unc: dict, out: Path) -> Path:
     plt = figs.plt
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for j, ax in enumerate(axes):
-        ax.plot(unc["time"], unc["native_mid"][:, j] * 1e3, "k-", lw=1.0, label="native KED (full state)")
+        for v, cmp_ in unc["native"].items():
+            style, label = VARIANT_STYLE[v]
+            ax.plot(cmp_["time"], cmp_["native_mid"][:, j] * 1e3, style, lw=0.9, label=label)
         ax.plot(unc["time"], unc["exudyn_mid"][:, j] * 1e3, "r--", lw=1.0, label="Exudyn ANCF")
         ax.set_ylabel(f"{'XY'[j]} (mm)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7)
     axes[0].set_title(f"steady uncontrolled cycle, coupler midpoint, {unc['rpm']:g} rpm", fontsize=10)
     axes[-1].set_xlabel("time in the cycle (s)")
     return figs.save(fig, out / "response_uncontrolled.png")
@@ -72,19 +81,22 @@ def _fig_closed_loop(cl: dict, links, out: Path) -> list:
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     for j, ax in enumerate(axes):
         ax.plot(cl["time"], cl["exudyn_uncontrolled_mid"][:, j] * 1e3, "r:", lw=1.0, label="Exudyn uncontrolled")
-        ax.plot(cl["time"], cl["native_mid"][:, j] * 1e3, "k-", lw=1.0, label="native controlled")
+        for v, nat in cl["native"].items():
+            style, label = VARIANT_STYLE[v]
+            ax.plot(cl["time"], nat["mid"][:, j] * 1e3, style, lw=0.9, label=label + ", controlled")
         ax.plot(cl["time"], cl["exudyn_mid"][:, j] * 1e3, "r--", lw=1.0, label="Exudyn controlled")
         ax.set_ylabel(f"{'XY'[j]} (mm)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=6)
     axes[-1].set_xlabel("time (s)")
     p1 = figs.save(fig, out / "response_closed_loop.png")
     fig, ax = plt.subplots(figsize=(7, 3.5))
+    nat = cl["native"][MATCHED] if MATCHED in cl["native"] else next(iter(cl["native"].values()))
     for i, link in enumerate(links):
-        ax.plot(cl["time"], cl["native_voltages"][:, i], "-", lw=0.9, label=f"native {link}")
+        ax.plot(cl["time"], nat["voltages"][:, i], "-", lw=0.9, label=f"native {link}")
         ax.plot(cl["time"], cl["exudyn_voltages"][:, i], "--", lw=0.9, label=f"Exudyn {link}")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("actuator voltage (V)")
+    ax.set_ylabel(f"actuator voltage (V), native: {nat['geometric_stiffness']}")
     ax.legend(fontsize=7, ncol=3)
     ax.grid(alpha=0.3)
     return [p1, figs.save(fig, out / "voltages_closed_loop.png")]
@@ -92,17 +104,49 @@ def _fig_closed_loop(cl: dict, links, out: Path) -> list:
 
 def _fig_sweep(sweep: list, out: Path) -> Path:
     plt = figs.plt
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     rpm = np.array([s["rpm"] for s in sweep])
-    for ax_, st in (("x", "k-o"), ("y", "r--s")):
-        ax.loglog(rpm, [s["nrmse"][ax_] for s in sweep], st, label=f"NRMSE {ax_.upper()}")
-    y0 = sweep[0]["nrmse"]["x"]
-    ax.loglog(rpm, y0 * (rpm / rpm[0]) ** 2, "b:", label="~ speed^2")
-    ax.set_xlabel("crank speed (rpm)")
-    ax.set_ylabel("native vs Exudyn, steady cycle")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
+    for v in sweep[0]["native"]:
+        style, label = VARIANT_STYLE[v]
+        nr = [max(s["native"][v]["nrmse"].values()) for s in sweep]
+        pk = [max(abs(d) for d in s["native"][v]["peak_difference"].values()) for s in sweep]
+        axes[0].semilogy(rpm, nr, style + "o", ms=4, label=label)
+        axes[1].semilogy(rpm, pk, style + "o", ms=4, label=label)
+    if any("discretisation" in s for s in sweep):
+        rd = [s["rpm"] for s in sweep if "discretisation" in s]
+        ed = [max(s["discretisation"]["estimate"].values()) for s in sweep if "discretisation" in s]
+        axes[0].semilogy(rd, ed, "mx", ms=8, label="estimated discretisation error")
+    axes[0].set_ylabel("NRMSE vs Exudyn, steady cycle (max of X, Y)")
+    axes[1].set_ylabel("|peak difference| vs Exudyn (max of X, Y)")
+    for ax in axes:
+        ax.set_xlabel("crank speed (rpm)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=7)
     return figs.save(fig, out / "speed_sweep.png")
+
+
+def _fixed(fp) -> str:
+    if not fp:
+        return ""
+    return f"{fp['iterations']} it., change {fp['strain_change']:.1e}"
+
+
+def _estimate(s) -> str:
+    if "discretisation" not in s:
+        return "not estimated at this speed"
+    e = s["discretisation"]["estimate"]
+    return f"{e['x']:.4f} / {e['y']:.4f}"
+
+
+def _discretisation_lines(unc) -> list:
+    if "discretisation" not in unc:
+        return []
+    d = unc["discretisation"]
+    rows = [[k.replace("_", " "), f"{d[k]['x']:.4f}", f"{d[k]['y']:.4f}"]
+            for k in ("native_time", "native_mesh", "exudyn_time", "exudyn_mesh")]
+    rows.append(["estimated error of the compared pair", f"{d['estimate']['x']:.4f}", f"{d['estimate']['y']:.4f}"])
+    return [f"Solution verification at {unc['rpm']:g} rpm (native variant {d['geometric_stiffness']}): "
+            + d["how"] + ".", "", _table(rows, ["refinement", "NRMSE X", "NRMSE Y"]), ""]
 
 
 def _table(rows, head) -> str:
@@ -145,35 +189,45 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
            "", "![frequencies](frequencies.png)", "", "![convergence](convergence.png)", ""]
     md += ["## Uncontrolled response (stiffness-proportional damping on both sides)", "",
            f"Mesh {unc['mesh']} (patch-end nodes) on both; native: exact piecewise-constant propagation, "
-           f"S = {unc['native_subintervals']}, steady cycle from the monodromy matrix (largest Floquet "
-           f"multiplier {unc['native_floquet_max_abs']:.3f}); Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
-           f"cycle {unc['exudyn_cycles']} of a run from the same start.", "",
-           _table([[ax.upper(), f"{unc['native_peak_m'][ax] * 1e3:.4f}", f"{unc['exudyn_peak_m'][ax] * 1e3:.4f}",
-                    f"{unc['nrmse'][ax]:.3f}", f"{unc['peak_difference'][ax]:+.3f}", f"{unc['lag_s'][ax] * 1e3:.3f}"]
-                   for ax in "xy"], ["axis", "native peak (mm)", "Exudyn peak (mm)", "NRMSE", "peak diff", "lag (ms)"]),
-           "", "![uncontrolled](response_uncontrolled.png)", ""]
-    md += ["## Speed sweep", "",
-           _table([[f"{s['rpm']:g}", f"{s['nrmse']['x']:.4f}", f"{s['nrmse']['y']:.4f}",
-                    f"{s['native_peak_m']['x'] * 1e3:.4f}", f"{s['exudyn_peak_m']['x'] * 1e3:.4f}",
-                    f"{max(s['sensor_nrmse']):.4f}"] for s in sweep],
-                  ["rpm", "NRMSE X", "NRMSE Y", "native peak X (mm)", "Exudyn peak X (mm)", "max sensor NRMSE"]),
+           f"S = {unc['native_subintervals']}, steady cycle from the monodromy matrix (the `dynamic` variant: "
+           f"fixed point of its own axial strains); Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
+           f"cycle {unc['exudyn_cycles']} of a run from the same start. `none` is the paper's KED; the difference "
+           f"of `none` from Exudyn is the measured model-form error of the KED assumption, `{MATCHED}` is the "
+           "matched-physics comparison.", "",
+           _table([[v, ax.upper(), f"{c['native_peak_m'][ax] * 1e3:.4f}", f"{c['exudyn_peak_m'][ax] * 1e3:.4f}",
+                    f"{c['nrmse'][ax]:.4f}", f"{c['peak_difference'][ax]:+.4f}", f"{c['lag_s'][ax] * 1e3:.3f}",
+                    _fixed(c["fixed_point"])]
+                   for v, c in unc["native"].items() for ax in "xy"],
+                  ["geometric stiffness", "axis", "native peak (mm)", "Exudyn peak (mm)", "NRMSE", "peak diff",
+                   "lag (ms)", "fixed point"]),
+           "", *_discretisation_lines(unc), "![uncontrolled](response_uncontrolled.png)", ""]
+    md += ["## Speed sweep: model-form error of KED and the matched comparison", "",
+           _table([[f"{s['rpm']:g}", v, f"{s['native'][v]['nrmse']['x']:.4f}", f"{s['native'][v]['nrmse']['y']:.4f}",
+                    f"{s['native'][v]['peak_difference']['x']:+.4f}", f"{s['native'][v]['peak_difference']['y']:+.4f}",
+                    f"{s['native'][v]['native_peak_m']['x'] * 1e3:.4f}", f"{s['exudyn_peak_m']['x'] * 1e3:.4f}",
+                    _estimate(s)] for s in sweep for v in s["native"]],
+                  ["rpm", "geometric stiffness", "NRMSE X", "NRMSE Y", "peak diff X", "peak diff Y",
+                   "native peak X (mm)", "Exudyn peak X (mm)", "est. discretisation error"]),
            "", SWEEP_EXPLANATION, "", "![sweep](speed_sweep.png)", ""]
     md += ["## Closed loop: native controller on both plants", "",
            f"Controller designed on the native paper-mesh model (S = {cl['subintervals']} gain sets per cycle, "
-           f"stiffness damping); {cl['cycles']} cycle(s) from the paper's start; actuator limit "
-           f"+-{cl['actuator_limit_V']:g} V (the native plant holds saturated voltages over a subinterval; "
-           "the Exudyn plant evaluates the controller inside every Newton iteration).", "",
-           _table([["native", f"{cl['native_peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{cl['native_peak_m']['controlled']['x'] * 1e3:.4f}",
-                    f"{cl['reduction_of_last_cycle_peak']['native']['x']:.2%}", f"{cl['reduction_of_last_cycle_peak']['native']['y']:.2%}"],
-                   ["Exudyn", f"{cl['exudyn_peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{cl['exudyn_peak_m']['controlled']['x'] * 1e3:.4f}",
-                    f"{cl['reduction_of_last_cycle_peak']['exudyn']['x']:.2%}", f"{cl['reduction_of_last_cycle_peak']['exudyn']['y']:.2%}"]],
-                  ["plant", "uncontrolled peak X (mm)", "controlled peak X (mm)", "reduction X", "reduction Y"]),
-           "", f"Controlled response NRMSE native vs Exudyn: X {cl['response_nrmse']['x']:.3f}, Y {cl['response_nrmse']['y']:.3f} "
-           f"(uncontrolled over the same cycles: X {cl['uncontrolled_response_nrmse']['x']:.3f}, "
-           f"Y {cl['uncontrolled_response_nrmse']['y']:.3f}: the plants differ as in the speed sweep); "
-           f"actuator voltages NRMSE: " + ", ".join(f"{v:.3f}" for v in cl["voltage_nrmse"]) +
-           f"; native saturated fraction {cl['saturated_fraction_native']:.2f}.", "",
-           "![closed loop](response_closed_loop.png)", "", "![voltages](voltages_closed_loop.png)", ""]
+           f"stiffness damping, no geometric stiffness); {cl['cycles']} cycle(s) from the paper's start, plants "
+           f"propagated with S = {cl['plant_subintervals']}; actuator limit +-{cl['actuator_limit_V']:g} V (the "
+           "native plant holds saturated voltages over a subinterval; the Exudyn plant evaluates the controller "
+           "inside every Newton iteration). Peaks and reductions over the last cycle.", "",
+           _table([[f"native, {v}", f"{n['peak_m']['uncontrolled']['x'] * 1e3:.4f}", f"{n['peak_m']['controlled']['x'] * 1e3:.4f}",
+                    f"{n['reduction_of_last_cycle_peak']['x']:.2%}", f"{n['reduction_of_last_cycle_peak']['y']:.2%}",
+                    f"{n['response_nrmse']['x']:.4f} / {n['response_nrmse']['y']:.4f}",
+                    f"{n['uncontrolled_response_nrmse']['x']:.4f} / {n['uncontrolled_response_nrmse']['y']:.4f}",
+                    ", ".join(f"{e:.3f}" for e in n["voltage_nrmse"]), f"{n['saturated_fraction']:.2f}"]
+                   for v, n in cl["native"].items()]
+                  + [["Exudyn", f"{cl['exudyn_peak_m']['uncontrolled']['x'] * 1e3:.4f}",
+                      f"{cl['exudyn_peak_m']['controlled']['x'] * 1e3:.4f}",
+                      f"{cl['exudyn_reduction_of_last_cycle_peak']['x']:.2%}",
+                      f"{cl['exudyn_reduction_of_last_cycle_peak']['y']:.2%}", "", "", "", ""]],
+                  ["plant", "uncontrolled peak X (mm)", "controlled peak X (mm)", "reduction X", "reduction Y",
+                   "controlled NRMSE X / Y vs Exudyn", "uncontrolled NRMSE X / Y", "voltage NRMSE", "saturated"]),
+           "", "![closed loop](response_closed_loop.png)", "", "![voltages](voltages_closed_loop.png)", ""]
     tm = results["timing_s"]
     md += ["## Speed", "", _table([[k, f"{v:.3g}"] for k, v in tm["detail"].items()], ["what", "seconds"]),
            "", f"Native / Exudyn wall time for the same steady uncontrolled cycle: {tm['ratio_native_to_exudyn']:.3g}.", "",
@@ -184,12 +238,12 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
 
 
 SWEEP_EXPLANATION = (
-    "The two models agree where the KED assumptions hold and part with speed. KED linearises the "
-    "elastic motion about the prescribed rigid motion and keeps no geometric stiffness: the axial "
-    "forces that the inertia loads put in the coupler and follower (~ speed^2) change their bending "
-    "stiffness in the nonlinear Exudyn model but not in KED. At 398 rpm the 10th crank harmonic "
-    "(66 Hz) lies inside the band of the first frozen mode over the cycle (65-79 Hz), so the response "
-    "is sensitive to that small frequency shift; at 600 rpm the harmonics sit closer still and the two "
-    "responses part completely. The difference is measured here, not hidden: it is not a tolerance of "
-    "any check; the checks are the low-speed agreement, the phase at the paper's speed, and the growth "
-    "of the difference with speed.")
+    "KED linearises the elastic motion about the prescribed rigid motion and keeps no geometric "
+    "stiffness: the axial forces that the inertia loads put into the links (~ speed^2) change their "
+    "bending stiffness in the nonlinear Exudyn model but not in KED. The `none` rows are therefore the "
+    "measured model-form error of the paper's KED assumption; the `quasi_static` rows add the "
+    "stiffening of the axial forces of the static response to the rigid-body inertia loads, the "
+    "`dynamic` rows that of the response's own axial forces (fixed point over the cycle), the physics "
+    "the Exudyn beams have. At 398 rpm the 10th crank harmonic (66 Hz) lies inside the band of the "
+    "first frozen mode over the cycle (65-79 Hz), so the response is sensitive to small frequency "
+    "shifts; at 600 rpm the harmonics sit closer still.")

@@ -36,21 +36,19 @@ def run_crosscheck(cfg: Config, settings: sc.Settings, out, progress=None, exudy
     fr = sc.frozen_frequencies(cfg, settings, exudyn_cfg, say)
     paper_rpm = cfg.operation.crank_speed_rpm
     done = {}
-    unc = sc.uncontrolled_response(cfg, settings, paper_rpm, say)
+    unc = sc.uncontrolled_response(cfg, settings, paper_rpm, say, variants=sc.VARIANTS)
     done[paper_rpm] = unc
     sweep = sc.speed_sweep(cfg, settings, done, say)
     cl = sc.closed_loop(cfg, settings, say)
-    checks = (ck.frequency_checks(fr) + ck.response_checks(unc, sweep, min(settings.sweep_rpm), paper_rpm)
-              + ck.closed_loop_checks(cl))
+    size = "quick" if settings.name == "quick" else "full"
+    checks = (ck.frequency_checks(fr) + ck.response_checks(unc, sweep, min(settings.sweep_rpm), paper_rpm, size)
+              + ck.closed_loop_checks(cl, size))
     tn, te = unc["timing_s"]["native"], unc["timing_s"]["exudyn"]
-    native_total = tn["precompute"] + tn["steady_state"]
     timing = {
-        "native": native_total, "exudyn": te["total"],
-        "ratio_native_to_exudyn": native_total / te["total"],
+        "native": tn["none"], "exudyn": te["total"],
+        "ratio_native_to_exudyn": tn["none"] / te["total"],
         "detail": {
-            "native: model (mesh, element constants, structure)": tn["precompute"],
-            "native: propagators and steady cycle": tn["steady_state"],
-            "native: one more crank cycle (march)": tn["per_cycle"],
+            **{f"native steady cycle at {paper_rpm:g} rpm, geometric stiffness {v}": t for v, t in tn.items()},
             f"Exudyn: {unc['exudyn_cycles']} cycles to steady state": te["total"],
             "Exudyn: per crank cycle": te["per_cycle"],
             "Exudyn closed loop: per crank cycle": cl["timing_s"]["exudyn_per_cycle"],
@@ -64,12 +62,14 @@ def run_crosscheck(cfg: Config, settings: sc.Settings, out, progress=None, exudy
                                            "exudyn", "mac_min", "native_limit", "native_no_rotary_inertia_limit",
                                            "exudyn_limit")},
         "responses": {
-            "uncontrolled": {k: unc[k] for k in ("rpm", "mesh", "nrmse", "peak_difference", "lag_s", "sensor_nrmse",
-                                                 "native_peak_m", "exudyn_peak_m", "native_floquet_max_abs")},
+            "uncontrolled": {"rpm": unc["rpm"], "mesh": unc["mesh"], "matched_variant": sc.MATCHED,
+                             "native": {v: {k: c[k] for k in sc.COMPARISON_KEYS} for v, c in unc["native"].items()},
+                             **({"discretisation": unc["discretisation"]} if "discretisation" in unc else {})},
             "speed_sweep": sweep,
-            "closed_loop": {k: cl[k] for k in ("cycles", "reduction_of_last_cycle_peak", "native_peak_m", "exudyn_peak_m",
-                                               "response_nrmse", "uncontrolled_response_nrmse", "voltage_nrmse", "max_abs_voltage_V",
-                                               "saturated_fraction_native")},
+            "closed_loop": {**{k: cl[k] for k in ("cycles", "subintervals", "plant_subintervals", "exudyn_peak_m",
+                                                  "exudyn_reduction_of_last_cycle_peak", "exudyn_max_abs_voltage_V")},
+                            "native": {v: {k: x for k, x in n.items() if k not in ("mid", "voltages")}
+                                       for v, n in cl["native"].items()}},
         },
         "timing_s": timing,
         "versions": versions(),

@@ -55,10 +55,30 @@ def test_a_stiffer_exudyn_coupler_fails_the_frequency_checks(paper_cfg):
     assert all(c["passed"] for c in ck.frequency_checks(fr0))
 
 
-def test_sweep_check_fails_when_the_gap_does_not_grow():
-    flat = [{"rpm": r, "nrmse": {"x": 0.01, "y": 0.01}, "sensor_nrmse": [0.01], "lag_s": {"x": 0, "y": 0}}
-            for r in (100.0, 398.0)]
-    unc = {"lag_s": {"x": 0.0, "y": 0.0}}
-    res = {c["name"]: c for c in ck.response_checks(unc, flat, 100.0, 398.0)}
-    assert not res["speed_sweep_gap_grows_with_speed"]["passed"]
-    assert res["uncontrolled_low_speed_nrmse"]["passed"]
+@pytest.mark.slow
+def test_the_papers_ked_fails_the_matched_check_at_398_rpm(quick_run):
+    """The matched check separates the models: at 398 rpm the native dynamic variant passes it
+    and the same check applied to geometric_stiffness = none (the paper's KED) fails."""
+    _, out = quick_run
+    res = json.loads((out / "results.json").read_text())
+    s = next(s for s in res["responses"]["speed_sweep"] if s["rpm"] == 398.0)
+    assert ck.matched_steady_check(s, "dynamic", "quick")["passed"]
+    assert not ck.matched_steady_check(s, "none", "quick")["passed"]
+
+
+@pytest.mark.slow
+def test_a_2_percent_stiffer_exudyn_coupler_fails_the_response_checks(paper_cfg):
+    """The Exudyn coupler 2 % stiffer in bending (thickness x 1.02^(1/3)): the matched
+    steady checks at 100 and 398 rpm must not both pass (quick sizes: mesh 2, S = 720)."""
+    from dataclasses import replace
+
+    from native_model.parameters import config_from_dict
+
+    data = paper_cfg.model_dump()
+    data["links"]["coupler"]["thickness_mm"] *= 1.02 ** (1 / 3)
+    stiff = config_from_dict(data)
+    st = replace(sc.QUICK, refine=())
+    entries = [sc.uncontrolled_response(paper_cfg, st, rpm, progress=lambda m: None, exudyn_cfg=stiff,
+                                        variants=(sc.MATCHED,)) for rpm in (100.0, 398.0)]
+    results = [ck.matched_steady_check(e, sc.MATCHED, "quick") for e in entries]
+    assert not all(r["passed"] for r in results), [(r["name"], r["value"]) for r in results]
