@@ -6,6 +6,8 @@
   from the reference is, to within its tolerance, plus or minus one of the reference's named
   terms (``element.Kbar[sensor_stiffening]``, ...) or a combination of two, names the term
   ("element.Kbar differs by exactly the sensor-stiffening term: your model omits eq. (4c)").
+* :func:`damping_follows_stiffness`: a modal-damping ``C`` that differs only because ``K``
+  does.
 * :func:`sign_flip_diagnoses`: a quantity that agrees once one actuator's (or sensor's)
   channel is negated.
 * :func:`permutation_diagnosis`: assembled (element) matrices that agree after a reordering
@@ -87,8 +89,9 @@ def _join(items: list) -> str:
     return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
 
 
-def term_diagnoses(ref: Bundle, aligned: dict, checks: list[Check]) -> list[str]:
-    """One line per group of failing matrices that one explanation accounts for."""
+def term_diagnoses(ref: Bundle, aligned: dict, checks: list[Check]) -> tuple[list, set]:
+    """One line per group of failing matrices that one explanation accounts for:
+    ``(lines, names of the quantities explained)``."""
     groups = {}
     for c in checks:
         if c.stage not in ("element", "assembly") or not c.failed or c.quantity not in aligned:
@@ -108,7 +111,19 @@ def term_diagnoses(ref: Bundle, aligned: dict, checks: list[Check]) -> list[str]
         verb = "differs" if len(names) == 1 else "differ"
         lines.append(f"{_join(names)} {verb} by exactly {_join([w[0] for w in words])}: your "
                      f"model {_join([w[1] for w in words])}")
-    return lines
+    return lines, {q for names in groups.values() for q in names}
+
+
+def damping_follows_stiffness(ref: Bundle, checks: list[Check], explained: set) -> list[str]:
+    """Modal damping is built from M and K_structural: an unexplained C difference with a
+    differing K and an agreeing M follows from K."""
+    status = {c.quantity: c for c in checks}
+    C, K, M = (status.get(f"assembly.{k}") for k in "CKM")
+    if (ref.meta["settings"]["damping_model"] != "modal" or C is None or not C.failed
+            or "assembly.C" in explained or K is None or not K.failed or M is None or not M.ok):
+        return []
+    return ["assembly.C follows the assembly.K difference: modal damping puts M Phi diag(2 zeta "
+            "omega) Phi^T M from the frozen modes of M and K_structural into C; fix K first"]
 
 
 def sign_flip_diagnoses(ref: Bundle, aligned: dict, checks: list[Check]) -> tuple[list, set]:
@@ -256,6 +271,8 @@ def diagnoses(ref: Bundle, aligned: dict, checks: list[Check]) -> list[str]:
     checks : list of Check
         From :func:`~reference_bundle.compare.compare`.
     """
-    flips, explained = sign_flip_diagnoses(ref, aligned, checks)
-    return (term_diagnoses(ref, aligned, checks) + permutation_diagnosis(ref, aligned, checks)
-            + flips + solver_diagnosis(checks) + normalisation_diagnosis(checks, explained))
+    terms, by_terms = term_diagnoses(ref, aligned, checks)
+    flips, by_flips = sign_flip_diagnoses(ref, aligned, checks)
+    return (terms + damping_follows_stiffness(ref, checks, by_terms)
+            + permutation_diagnosis(ref, aligned, checks) + flips + solver_diagnosis(checks)
+            + normalisation_diagnosis(checks, by_flips))

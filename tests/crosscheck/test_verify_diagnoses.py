@@ -88,6 +88,9 @@ def test_missing_sensor_stiffening_is_named(paper_cfg, reference, tmp_path, caps
     assert lines == ["element.Kbar and assembly.K differ by exactly the sensor-stiffening term: "
                      "your model omits eq. (4c), the sensor-stiffening modulus "
                      "e31^2/(xi33T - d31^2 E) of the sensor layers"]
+    assert status_of(out)["assembly.C"] == "FAIL"            # the modal damping follows K
+    assert any(d.startswith("assembly.C follows the assembly.K difference") for d in
+               diagnosis_lines(out))
 
 
 def test_a_difference_that_is_no_term_gets_no_term_diagnosis(reference, tmp_path, capsys):
