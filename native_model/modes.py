@@ -33,6 +33,12 @@ from scipy.optimize import linear_sum_assignment
 from native_model.assembly import LinkageModel, System, assemble
 from native_model.errors import NumericalError
 
+# A frozen omega^2 below this fraction of the largest is a singular stiffness (a rigid-body or
+# mechanism mode) whatever its sign: eigh's round-off of a zero eigenvalue is ~eps * omega_max^2
+# (measured 3e-16 on the unsupported paper linkage, either sign), and the smallest physical
+# omega^2 of the supported paper mesh is 5e-6 of the largest.
+SINGULAR_RTOL = 1e4 * np.finfo(float).eps
+
 
 @dataclass(frozen=True)
 class FrozenModes:
@@ -49,8 +55,8 @@ def frozen_modes(model: LinkageModel, crank_angles, count: int | None = None) ->
     out = []
     for i, a in enumerate(sys_.crank_angle):
         w2, Phi = scipy.linalg.eigh(sys_.K_structural[i], sys_.M[i])
-        if w2[0] <= 0:
-            raise NumericalError(f"frozen stiffness not positive definite at {np.degrees(a):g} deg")
+        if w2[0] <= SINGULAR_RTOL * w2[-1]:
+            raise NumericalError(f"frozen stiffness singular or not positive definite at {np.degrees(a):g} deg")
         k = slice(None) if count is None else slice(0, count)
         out.append(FrozenModes(float(a), np.sqrt(w2[k]) / (2 * np.pi), Phi[:, k]))
     return out

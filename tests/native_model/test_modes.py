@@ -189,3 +189,32 @@ def test_frozen_modes_of_an_unsupported_linkage_are_refused(paper_cfg):
     free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
     with pytest.raises(NumericalError, match="not positive definite"):
         frozen_modes(free, [0.3])
+
+
+def test_a_singular_frozen_stiffness_is_refused_whatever_the_sign_of_its_round_off(paper_cfg, monkeypatch):
+    """The unsupported linkage's zero eigenvalues come out of eigh as round-off of either sign
+    (+-3e-5 against omega_max^2 = 1.1e11, measured). Shifted by c M with c = 1e-2 (so every
+    one is positive, c / omega_max^2 = 9e-14), the stiffness is still singular to working
+    precision and is refused; the same shift of the supported linkage is accepted and moves
+    each omega^2 by exactly c (a shift of K by c M moves the spectrum of (K, M) by c)."""
+    from dataclasses import replace
+
+    import native_model.modes as modes_module
+    from native_model.errors import NumericalError
+    from native_model.mesh import build_mesh
+    c = 1e-2
+    production = modes_module.assemble
+
+    def shifted(*args, **kw):
+        s = production(*args, **kw)
+        return replace(s, K_structural=s.K_structural + c * s.M)
+
+    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    supported = build_model(paper_cfg)
+    w2 = (2 * np.pi * frozen_modes(supported, [0.3])[0].frequencies_hz) ** 2
+    monkeypatch.setattr(modes_module, "assemble", shifted)
+    with pytest.raises(NumericalError, match="singular"):
+        frozen_modes(free, [0.3])
+    w2c = (2 * np.pi * frozen_modes(supported, [0.3])[0].frequencies_hz) ** 2
+    # round-off of omega^2 ~ eps omega_max^2 = 2.4e-5 on the paper mesh; the shift is 1e-2
+    assert np.max(np.abs(w2c - w2 - c)) <= 1e3 * np.finfo(float).eps * w2[-1]
