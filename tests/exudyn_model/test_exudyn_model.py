@@ -67,7 +67,8 @@ def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
     elsewhere, so the curvature is M / EI_c under the patch (EI_c = beam + layer pair) and
     zero outside. Tip rotation ``phi_tip = M Lp / EI_c`` (Lp = x2 - x1); tip deflection
     ``w_tip = int_x1^x2 (M / EI_c)(L - x) dx = M Lp (L - (x1 + x2) / 2) / EI_c``, with
-    ``M = e31 b (h_beam + h_act) V``. Measured relative differences: rotation 1e-12 /
+    ``M = e31 b (h_beam + h_act) V`` from the material data: each layer carries the stress
+    ``e31 V / h_act`` (``e31 = d31 E``) over ``b h_act`` at the arm ``(h_beam + h_act) / 2``. Measured relative differences: rotation 1e-12 /
     3e-10, deflection 5e-9 / 4e-8 (crank / coupler; geometric nonlinearity and Newton);
     tolerance 1e-7.
     """
@@ -77,7 +78,9 @@ def test_piezo_couple_cantilever_matches_beam_theory(cfg, link):
     m = em.build_cantilever(cfg, link, 8, actuator_volts=[V], dof_stations=[L])
     u = em.solve_static(m)
     q, _ = em.native_state(m, u, np.zeros_like(u), 0.0, 0.0)
-    M = em.actuator_moment_per_volt(cfg, act) * V
+    mat = cfg.materials.actuator
+    layer_force = mat.d31_m_V * mat.youngs_modulus_Pa * V / act.layer_thickness * act.width * act.layer_thickness
+    M = 2 * layer_force * 0.5 * (cfg.links[link].thickness + act.layer_thickness)
     EI = (beam_section(cfg, link) + patch_section(cfg, act)).EI
     rot = M * act.length / EI
     defl = rot * (L - 0.5 * (act.start + act.end))

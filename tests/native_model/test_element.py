@@ -269,12 +269,24 @@ def test_importing_the_element_does_not_import_casadi():
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
+def _patch(x1=0.1, x2=0.2, poling="reverse", patch_length=0.1, permittivity=1e-10):
+    return PiezoCoupling(x1, x2, 1, 1, 0.1, 0.5, 0.6, poling, patch_length, permittivity)
+
+
+# Each message names the offending item (one-line errors naming what is wrong).
 @pytest.mark.parametrize("kwargs,match", [
     ({"L": 0.0}, "positive"),
     ({"segments": []}, "at least one segment"),
-    ({"segments": [Segment(0.0, 2.0, 1, 1, 1, 1)]}, "segments\\[0\\]"),
-    ({"actuators": [PiezoCoupling(0.1, 0.2, 1, 1, 0.1, 0.5, 0.6, "sideways")]}, "poling"),
-    ({"sensors": [PiezoCoupling(0.1, 0.2, 1, 1, 0.1, 0.5, 0.6, "same")]}, "patch_length"),
+    ({"segments": [Segment(0.0, 2.0, 1, 1, 1, 1)]}, "^segments\\[0\\]: need 0 <= x1 < x2 <= L"),
+    ({"segments": [Segment(0.0, 1.0, 1, 1, 1, 1), Segment(0.5, 0.5, 1, 1, 1, 1)]},
+     "^segments\\[1\\]"),                                    # zero length
+    ({"actuators": [_patch(x2=1.5)]}, "^actuators\\[0\\]: need"),
+    ({"sensors": [_patch(x1=-0.1)]}, "^sensors\\[0\\]: need"),
+    ({"actuators": [_patch(poling="sideways")]}, "^actuators\\[0\\]: poling"),
+    ({"sensors": [_patch(poling="sideways")]}, "^sensors\\[0\\]: poling"),
+    ({"sensors": [_patch(patch_length=0.0, permittivity=0.0)]}, "patch_length"),
+    ({"sensors": [_patch(patch_length=0.0)]}, "^sensors\\[0\\]: patch_length"),
+    ({"sensors": [_patch(permittivity=0.0)]}, "^sensors\\[0\\]: patch_length"),
 ])
 def test_bad_input_raises(kwargs, match):
     args = {"L": 1.0, "segments": [Segment(0.0, 1.0, 1, 1, 1, 1)]} | kwargs
@@ -295,3 +307,5 @@ def test_many_elements_in_one_pass_equal_one_by_one(rng):
     assert element_constants_many([]) == []
     with pytest.raises(ValueError, match="element 1: "):
         element_constants_many([elements[0], (0.0, [Segment(0.0, 1.0, 1, 1, 1, 1)])])
+    with pytest.raises(ValueError, match="element 0: need"):        # one argument too many
+        element_constants_many([(*elements[0], ())])

@@ -179,3 +179,23 @@ def test_sensor_voltage_of_a_constant_curvature_arc(paper_cfg, link):
             continue
         ym = paper_cfg.links[link].thickness / 2 + p.layer_thickness / 2
         np.testing.assert_allclose(vs[:, i], -e31 * p.layer_thickness * ym * kappa / xi, rtol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["sensor", "actuator"])
+def test_each_coupling_is_local_to_its_own_patches(paper_cfg, kind):
+    """A patch's electromechanical coupling (``d_a`` of an actuator, ``d_s`` of a sensor) is an
+    integral over its own layers only: removing every patch of one kind (the paper mesh keeps
+    its nodes) leaves the other kind's coupling matrix unchanged at every angle and speed, and
+    the removed kind has no channels. A linkage without sensors (or actuators) is valid input."""
+    full = build_model(paper_cfg)
+    cut_cfg = with_overrides(paper_cfg, patches=[p.model_dump() for p in paper_cfg.patches if p.kind != kind])
+    cut = build_model(cut_cfg)
+    assert cut.n_dof == full.n_dof
+    angles, w = np.radians([0.0, 97.0, 211.0]), paper_cfg.operation.crank_speed
+    a, b = assemble(full, angles, w), assemble(cut, angles, w)
+    kept, removed = ("D_a", "D_s") if kind == "sensor" else ("D_s", "D_a")
+    # the same element vectors rotated and summed: measured identical; 1e-13 allows reordering
+    np.testing.assert_allclose(getattr(b, kept), getattr(a, kept), rtol=0,
+                               atol=1e-13 * np.abs(getattr(a, kept)).max())
+    assert np.abs(getattr(a, kept)).max() > 0
+    assert getattr(b, removed).size == 0 and getattr(a, removed).size > 0

@@ -72,10 +72,11 @@ def _scatter(model, per_element):
     return out[:, :-1]
 
 
-def _point_mass_model(model, rng, with_constants):
+def _point_mass_model(model, rng, with_constants, unit=False):
     """The paper mesh with every element replaced by a massless, stiffless one carrying
-    random point masses and rotary inertias at its two nodes."""
-    masses = [EndMasses(*rng.uniform(0.5, 1.5, 2), *rng.uniform(0.01, 0.1, 2))
+    random point masses and rotary inertias at its two nodes (or 1 kg and 1 kg m^2 each)."""
+    masses = [EndMasses(1.0, 1.0, 1.0, 1.0) if unit else
+              EndMasses(*rng.uniform(0.5, 1.5, 2), *rng.uniform(0.01, 0.1, 2))
               for _ in model.mesh.elements]
     consts = []
     for el, m, c in zip(model.mesh.elements, masses, model.constants):
@@ -84,10 +85,13 @@ def _point_mass_model(model, rng, with_constants):
     return with_constants(model, consts), masses
 
 
-def test_point_masses_on_the_linkage_obey_newton_in_the_fixed_frame(model, paper_cfg, with_constants):
+@pytest.mark.parametrize("unit", [False, True], ids=["random", "unit"])
+def test_point_masses_on_the_linkage_obey_newton_in_the_fixed_frame(model, paper_cfg, with_constants, unit):
     """M = diag(sum m, sum m, sum I), C = K = 0 and P = -sum m a at every node, a the
     absolute acceleration of the node from differences in time of its rigid position (each
-    element carries its own masses; joints A and B collect those of both links).
+    element carries its own masses; joints A and B collect those of both links). Random
+    masses, and unit ones (element-frame entries of exactly +-1 must be assembled like any
+    other value).
 
     Tolerance: the second difference with h = T/2000 has truncation error
     (omega h)^4 |a| / 90 ~ 1e-12 relative and round-off ~ 5 eps |x| / (omega h)^2 |a| ~ 1e-10
@@ -95,7 +99,7 @@ def test_point_masses_on_the_linkage_obey_newton_in_the_fixed_frame(model, paper
     K 9e-13 (round-off of terms ~40 and ~2e3). A transport term with the wrong sign leaves
     an O(1) residual (C, K no longer vanish)."""
     w = paper_cfg.operation.crank_speed
-    pm, masses = _point_mass_model(model, np.random.default_rng(7), with_constants)
+    pm, masses = _point_mass_model(model, np.random.default_rng(7), with_constants, unit)
     sys_ = assemble(pm, ANGLES, w, damping="none")
     h = paper_cfg.operation.period / 2000
     n = len(ANGLES)
