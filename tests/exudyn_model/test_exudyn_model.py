@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import exudyn_model as em
+import exudyn_model.measure as em_measure
 from exudyn_model.mesh import patch_index
 from exudyn_model.solve import integrate, linear_matrices
 from native_model.errors import InputError
@@ -133,6 +134,55 @@ def test_same_poled_sensor_reads_a_uniform_stretch(cfg):
     expected = e31 * sen.layer_thickness * eps / same.sensor_permittivity()
     v = em.sensor_voltages(m, np.stack([u, 0.5 * u, np.zeros_like(u)]))  # a batch of states
     np.testing.assert_allclose(v[:, 0], [expected, 0.5 * expected, 0.0], rtol=1e-9, atol=1e-12 * expected)
+
+
+@pytest.mark.parametrize("angle", [0.0, np.radians(30.0)], ids=["default_angle", "30deg"])
+def test_same_poled_sensors_on_the_linkage_read_their_own_links_stretch(cfg, angle):
+    """On the locked linkage at crank angle theta, the coupler stretched uniformly along its own
+    axis from A (displacement ``eps s e``, slope change ``eps e``; ``e`` its direction) gives
+    the coupler's same-poled sensor ``e31_s h_s eps / xi'`` and every other sensor zero (their
+    links did not move); the rigid configuration reads zero. The axial displacement is measured
+    against the rigid motion at theta, so a wrong crank angle reads a spurious stretch (at
+    theta = 0 the angle is left at its default). Only rounding remains, as on the cantilever."""
+    same = with_overrides(cfg, patches=[dict(p.model_dump(), poling="same") if p.kind == "sensor"
+                                        else p.model_dump() for p in cfg.patches])
+    m = em.build_linkage(same, "paper", angle, locked=True)
+    eps = 1e-4
+    b = m.beams["coupler"]
+    e = np.array([np.cos(b.angle), np.sin(b.angle)])
+    u = np.zeros(m.n_coordinates)
+    for s, idx in zip(b.mesh.stations, b.ode2):
+        u[idx] = np.concatenate([eps * s * e, eps * e])
+    sen = same.patches_on("coupler", "sensor")[0]
+    expected = same.e31(same.materials.sensor) * sen.layer_thickness * eps / same.sensor_permittivity()
+    want = np.array([expected if p.link == "coupler" else 0.0 for p in same.sensors])
+    v = em.sensor_voltages(m, np.stack([u, np.zeros_like(u)]), *((angle,) if angle else ()))
+    np.testing.assert_allclose(v, [want, 0.0 * want], rtol=1e-9, atol=1e-9 * expected)
+
+
+def test_probes_interpolate_a_cubic_field_exactly_between_nodes(cfg):
+    """Cubic Hermite interpolation reproduces any cubic centre line: nodes of the coupler
+    cantilever (3 elements) set on ``r(s) = (s + a s^3, b s^2 + c s^3)`` with its slopes, the
+    probes at stations inside the elements return ``r(s)`` and ``r'(s)`` to rounding."""
+    m = em.build_cantilever(cfg, "coupler", 3)
+    a, b_, c = 0.3, 0.05, -0.2
+
+    def r(s):
+        return np.array([s + a * s**3, b_ * s**2 + c * s**3])
+
+    def dr(s):
+        return np.array([1 + 3 * a * s**2, 2 * b_ * s + 3 * c * s**2])
+
+    beam = m.beams["coupler"]
+    ref, u = np.zeros(m.n_coordinates), np.zeros(m.n_coordinates)
+    for s, idx in zip(beam.mesh.stations, beam.ode2):
+        ref[idx] = [s, 0.0, 1.0, 0.0]
+        u[idx] = np.concatenate([r(s), dr(s)]) - ref[idx]
+    st = beam.mesh.stations
+    inside = np.concatenate([st[k] + np.array([0.17, 0.5, 0.83]) * (st[k + 1] - st[k]) for k in range(len(st) - 1)])
+    pr = em_measure.probes(m.beams, [("coupler", s) for s in inside], m.n_coordinates, ref)
+    np.testing.assert_allclose(pr.position(u), r(inside).T, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(pr.slope(u), dr(inside).T, rtol=0, atol=1e-13)
 
 
 # --- the linkage -------------------------------------------------------------------------

@@ -101,6 +101,33 @@ def test_feedback_jacobian_equals_finite_differences(cfg, native_gains):
     assert np.abs(J).max() > 0 and np.abs(Jt).max() > 0
 
 
+def test_native_state_map_jacobian_equals_finite_differences(cfg):
+    """d[q', q]/du and d[q', q]/du' of the map from ANCF coordinates to the native elastic state
+    against central differences of the map itself, at a strongly deformed state (slope vectors
+    stretched by -10 % ... +4 %: |r'|^2 = 0.81 ... 1.09, so terms in 1/|r'|^2 are exercised,
+    which the near-unit slopes of a physical state would hide). Step 1e-6: truncation ~1e-12 and
+    round-off ~eps/h ~ 1e-10 relative; measured 9.5e-10 (d/du) and 2.0e-9 (d/du')."""
+    m = em.build_linkage(cfg, "paper", 0.3)
+    mp = m.dof_map
+    rng = np.random.default_rng(3)
+    k = mp.cols.size
+    u, ut = 0.05 * rng.normal(size=k), rng.normal(size=k)
+
+    def x(u, ut):
+        q, qt = mp.state(u, ut, 0.3, cfg.operation.crank_speed)
+        return np.concatenate([qt[0], q[0]])
+
+    J, Jt = mp.jacobian(u, ut)
+    h = 1e-6
+    for i in range(k):
+        e = np.zeros(k)
+        e[i] = h
+        num = (x(u + e, ut) - x(u - e, ut)) / (2 * h)
+        num_t = (x(u, ut + e) - x(u, ut - e)) / (2 * h)
+        assert np.abs(J[:, i] - num).max() <= 1e-7 * np.abs(J).max(), i
+        assert np.abs(Jt[:, i] - num_t).max() <= 1e-7 * np.abs(Jt).max(), i
+
+
 def test_zero_gains_run_equals_the_open_loop_run(cfg, native_gains):
     """``Fx = 0, v2 = 0``: no couple acts and the Jacobian adds nothing, so the run is the
     open-loop one to round-off (measured 0)."""
