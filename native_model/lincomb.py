@@ -79,10 +79,6 @@ class Lincomb:
         out[:, rows * self.shape[1] + self.indices] = vals
         return out.reshape((n,) + tuple(self.shape))
 
-    def sparse(self, values: np.ndarray) -> scipy.sparse.csr_matrix:
-        """One CSR array from one row of :meth:`values`."""
-        return scipy.sparse.csr_matrix((values, self.indices, self.indptr), shape=self.shape)
-
 
 @dataclass(frozen=True)
 class Pattern:

@@ -2,9 +2,17 @@
 
 Reads mutmut's per-file results under ``mutants/`` and the reviewed list of equivalent
 mutants (``tools/mutation_equivalent.json``: mutant name -> why no test can observe it), and
-prints per module: mutants run, killed (a test failed), timed out (left out of the rate: on a
-shared machine a timeout says nothing), survived, equivalent among the survivors, and the
-kill rate ``killed / (killed + non-equivalent survivors)``.
+prints per module: mutants run, killed (a test failed), timed out, survived, equivalent among
+the survivors, mutants of functions that no selected test executes ("no test"), and two rates
+over the non-equivalent mutants:
+
+* ``killed``: ``killed / (killed + open survivors + no test)``, timeouts left out (undecided);
+* ``detected``: ``(killed + timeout) / (killed + timeout + open survivors + no test)``.
+
+A timeout is mutmut's CPU-time limit (8x the clean tests' time, ``timeout_multiplier``):
+CPU time, not wall time, so the machine's load does not cause it; the mutant changed the
+computation enough to run 8x longer (a convergence loop, a step count), but whether the tests
+would also have failed is not known, hence both rates.
 Survivors that are not listed as equivalent are printed: each needs a test or a reason.
 """
 
@@ -16,8 +24,9 @@ import tomllib
 from pathlib import Path
 
 KILLED = {1, 3}                          # a test failed (or pytest stopped on an error)
-TIMEOUT = {36, 24, -24, 152, 255}        # out of CPU time: undecided on a loaded machine
+TIMEOUT = {36, 24, -24, 152, 255}        # CPU-time limit (SIGXCPU) or wall-clock timeout
 SURVIVED = {0}
+NO_TEST = {33}                           # no selected test executes the mutated function
 
 
 def module_results(root: Path, modules: list[str]) -> dict:
@@ -29,22 +38,32 @@ def module_results(root: Path, modules: list[str]) -> dict:
     return out
 
 
+def _rate(good: int, bad: int):
+    return good / (good + bad) if good + bad else None
+
+
 def summarise(results: dict, equivalent: dict) -> list[dict]:
     rows = []
     for mod, codes in results.items():
-        run = {k: c for k, c in codes.items() if c is not None and c not in (33, 5, 34)}
+        run = {k: c for k, c in codes.items() if c is not None and c not in (5, 34)}
         killed = [k for k, c in run.items() if c in KILLED]
         timeout = [k for k, c in run.items() if c in TIMEOUT]
         survived = [k for k, c in run.items() if c in SURVIVED]
+        no_test = [k for k, c in run.items() if c in NO_TEST and k not in equivalent]
         equiv = [k for k in survived if k in equivalent]
         open_ = [k for k in survived if k not in equivalent]
-        denom = len(killed) + len(open_)
+        missed = len(open_) + len(no_test)
         rows.append(dict(module=mod, total=len(codes), run=len(run), killed=len(killed),
-                         timeout=len(timeout),
-                         survived=len(survived), equivalent=len(equiv),
-                         not_run=len(codes) - len(run),
-                         kill_rate=(len(killed) / denom) if denom else None, open=open_))
+                         timeout=len(timeout), survived=len(survived), equivalent=len(equiv),
+                         no_test=len(no_test), not_run=len(codes) - len(run),
+                         kill_rate=_rate(len(killed), missed),
+                         detect_rate=_rate(len(killed) + len(timeout), missed),
+                         open=open_ + no_test))
     return rows
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
 
 
 def main(argv=None) -> int:
@@ -52,15 +71,16 @@ def main(argv=None) -> int:
     cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["mutmut"]
     equivalent = json.loads((root / "tools" / "mutation_equivalent.json").read_text())
     rows = summarise(module_results(root, cfg["only_mutate"]), equivalent)
-    print(f"{'module':32s} {'mutants':>7s} {'run':>5s} {'killed':>6s} {'timeout':>7s} "
-          f"{'survived':>8s} {'equiv.':>6s} {'kill rate (non-equiv.)':>22s}")
+    print("| module | mutants | run | killed | timeout | survived | equivalent | no test | "
+          "killed (non-equiv.) | detected incl. timeouts |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        rate = "-" if r["kill_rate"] is None else f"{100 * r['kill_rate']:.1f} %"
-        print(f"{r['module']:32s} {r['total']:7d} {r['run']:5d} {r['killed']:6d} {r['timeout']:7d} "
-              f"{r['survived']:8d} {r['equivalent']:6d} {rate:>22s}")
+        print(f"| {r['module']} | {r['total']} | {r['run']} | {r['killed']} | {r['timeout']} | "
+              f"{r['survived']} | {r['equivalent']} | {r['no_test']} | {_pct(r['kill_rate'])} | "
+              f"{_pct(r['detect_rate'])} |")
     for r in rows:
         for name in r["open"]:
-            print(f"survived, not listed as equivalent: {name}")
+            print(f"not killed, not listed as equivalent: {name}")
     return 0
 
 
