@@ -170,3 +170,37 @@ def closed_loop_checks(cl: dict, size: str = "full") -> list:
 #: (a sensor reads a slope difference across its patch, one derivative more sensitive).
 LOW_SPEED_SENSOR_NRMSE = 1.5 * 0.02
 LOW_SPEED_SENSOR_WHY = "tolerance 1.5 x 2 %; the displacements agree to 0.1 % there"
+
+
+#: Running eigenvalues at the paper's speed (:mod:`crosscheck.tangent`, mesh 4, 8 crank angles,
+#: modes 1-3; tolerances on the relative frequency difference): ``(tolerance, reason)``.
+#: Measured at 398 rpm: about the rigid motion native KED vs Exudyn's tangent 5.2e-5 largest
+#: (3.9e-5 RMS; damping ratios within 3.7e-5); about the steady cycle Exudyn's tangent moves
+#: the modes by up to 3.6 % from the rigid-motion ones (mesh 8: the same to 2e-4), and the
+#: native variants differ from it by RMS 1.23 % (none), 0.26 % (quasi_static), 0.27 %
+#: (dynamic), largest 3.4 %, 0.70 %, 0.80 %.
+RUNNING_EIGENVALUES = {
+    "rigid": (2e-4, "both linearise the same undeformed linkage: measured 5.2e-5 (mesh 4; the two "
+                    "discretisations' frequency errors are ~1e-4 at mesh 4, Exudyn mesh 8 against native "
+                    "mesh 4: 2.0e-4 largest), 4x; a 2 % stiffer coupler moves the coupler-dominated modes ~1e-2"),
+    "steady": (0.004, "RMS over angles and modes; measured 0.27 % for the matched (dynamic) native model, "
+                      "1.5x; the paper's KED (none) is at 1.23 %: without geometric stiffness the running "
+                      "frequencies miss the axial forces' shift of up to 3.6 %; the remaining 0.27 % (0.8 % "
+                      "largest, mode 1 at 45 deg) is what the native linear periodic system lacks of the "
+                      "nonlinear tangent"),
+}
+
+
+def running_eigenvalue_checks(r: dict, variant: str = "dynamic") -> list:
+    """Checks on a :func:`crosscheck.tangent.running_eigenvalue_comparison`: native KED against
+    Exudyn's tangent about the rigid motion (largest relative frequency difference) and the
+    native `variant` against Exudyn's tangent about its steady cycle (RMS)."""
+    (t_r, w_r), (t_s, w_s) = RUNNING_EIGENVALUES["rigid"], RUNNING_EIGENVALUES["steady"]
+    rigid, steady = r["rigid"]["max_abs"], r["steady"][variant]["rms"]
+    where = f"{r['rpm']:g} rpm, {len(r['angles_deg'])} crank angles, modes 1-{r['modes']}, mesh {r['mesh']}"
+    return [
+        check("running_eigenvalues_rigid_motion", "running eigenvalues", rigid, t_r, rigid <= t_r,
+              f"native KED vs the Exudyn tangent about the rigid motion, {where}; {w_r}"),
+        check("running_eigenvalues_steady_cycle", "running eigenvalues", steady, t_s, steady <= t_s,
+              f"native geometric stiffness {variant} vs the Exudyn tangent about its steady cycle, {where}; {w_s}"),
+    ]

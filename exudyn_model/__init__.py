@@ -5,7 +5,8 @@ inputs), never its element, assembly or modal code, so that the cross-check comp
 independent implementations. Modules: :mod:`~exudyn_model.model` (the immutable model and
 the modelling choices), :mod:`~exudyn_model.build` (builders), :mod:`~exudyn_model.measure`
 (rigid motion, native state, outputs), :mod:`~exudyn_model.feedback` (voltages inside
-Newton), :mod:`~exudyn_model.solve` (eigen, static, time integration) and
+Newton), :mod:`~exudyn_model.solve` (eigen, static, time integration),
+:mod:`~exudyn_model.linearise` (the tangent model at a state of a run) and
 :mod:`~exudyn_model.analysis` (the studies).
 """
 
@@ -20,6 +21,7 @@ from exudyn_model.analysis import (
 )
 from exudyn_model.build import build_beam, build_cantilever, build_linkage
 from exudyn_model.feedback import CallableFeedback, FeedbackLaw, FeedbackLoop, PeriodicStateFeedback
+from exudyn_model.linearise import TangentSystem, tangent_system
 from exudyn_model.measure import (
     coupler_midpoint,
     native_mode_shape,
@@ -39,6 +41,7 @@ __all__ = [
     "FeedbackLoop",
     "FrozenModes",
     "PeriodicStateFeedback",
+    "TangentSystem",
     "actuator_moment_per_volt",
     "build_beam",
     "build_cantilever",
@@ -59,4 +62,5 @@ __all__ = [
     "solve_static",
     "static_response",
     "stiffness_damping_beta",
+    "tangent_system",
 ]
