@@ -188,9 +188,12 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
            "remaining difference is the rotary inertia (rho*I) that KED includes and the ANCF cable does not.",
            "", "![frequencies](frequencies.png)", "", "![convergence](convergence.png)", ""]
     md += ["## Uncontrolled response (stiffness-proportional damping on both sides)", "",
-           f"Mesh {unc['mesh']} (patch-end nodes) on both; native: exact piecewise-constant propagation, "
-           f"S = {unc['native_subintervals']}, steady cycle from the monodromy matrix (the `dynamic` variant: "
-           f"fixed point of its own axial strains); Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
+           f"Mesh {unc['mesh']} (patch-end nodes) on both; native, S = {unc['native_subintervals']} per cycle: "
+           "`none` and `quasi_static` on the default time scheme (L-stable Radau collocation, steady cycle "
+           "by Newton-Krylov shooting), `dynamic` on the paper's scheme (matrices frozen per subinterval, "
+           "exact exponential) as the fixed point of its own axial strains (periodic solves with the "
+           "quasi-static model's monodromy matrix); "
+           f"Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
            f"cycle {unc['exudyn_cycles']} of a run from the same start. `none` is the paper's KED; the difference "
            f"of `none` from Exudyn is the measured model-form error of the KED assumption, `{MATCHED}` is the "
            "matched-physics comparison.", "",

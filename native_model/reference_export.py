@@ -23,6 +23,7 @@ from native_model import simulation as _simulation
 from native_model.assembly import LinkageModel, assemble, build_model
 from native_model.control import design
 from native_model.element import PiezoCoupling, local_matrices
+from native_model.errors import InputError
 from native_model.modes import complex_modes, frozen_modes
 from native_model.parameters import Config
 from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
@@ -198,7 +199,19 @@ def compute_bundle(cfg: Config, arrays_file: str) -> tuple[dict, dict]:
         The JSON document (without ``arrays_sha256``, added by :func:`bundle_files`).
     arrays : dict
         Quantity name -> ndarray.
+
+    Raises
+    ------
+    InputError
+        If `cfg` asks for geometric stiffness: the bundle is the paper's KED model, and its
+        split of the assembled matrices into terms has no geometric-stiffness term (a
+        ``quasi_static`` ``assembly.K`` would not be the sum of its terms; ``dynamic``
+        iterates a response that the bundle does not describe).
     """
+    if cfg.model.geometric_stiffness != "none":
+        raise InputError(f"the reference bundle is the paper's KED model (its assembled terms have no "
+                         f"geometric-stiffness term); got {cfg.model.geometric_stiffness!r}, export with 'none'",
+                         "model.geometric_stiffness")
     model = build_model(cfg, "paper")
     omega = cfg.operation.crank_speed
     angles = np.radians(REFERENCE_ANGLES_DEG)
