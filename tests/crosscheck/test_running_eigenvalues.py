@@ -57,7 +57,7 @@ def test_the_tangent_about_the_rigid_motion_equals_the_ked_running_eigenvalues(c
 def test_running_eigenvalues_about_the_steady_cycle_at_398_rpm(paper_cfg):
     """The bound at the paper's speed: the matched native model passes both checks, the
     paper's KED (none) fails the steady-cycle one (its frequencies miss the axial forces)."""
-    r = tg.running_eigenvalue_comparison(paper_cfg, 398.0, [0.0, 45.0, 90.0, 180.0, 270.0], subintervals=720,
+    r = tg.running_eigenvalue_comparison(paper_cfg, 398.0, np.arange(0.0, 360.0, 45.0),
                                          mesh=MESH, variants=("none", "dynamic"))
     matched = {c["name"]: c for c in ck.running_eigenvalue_checks(r, "dynamic")}
     assert all(c["passed"] for c in matched.values()), matched
