@@ -70,9 +70,11 @@ MATCHED_STEADY_NRMSE = {
                       "errors of both solvers (0.1-0.3 %)"),
         200.0: (0.01, "the goal 1 %; measured 0.13 % X / 0.08 % Y, of the order of the discretisation errors"),
         398.0: (0.03, "measured 2.1 % X / 2.0 % Y, 10x the discretisation errors of both solvers: physics "
-                      "the linear dynamic-geometric-stiffness model does not have (the report's 'what "
-                      "remains'); 3 % is 1.4x the measured value; the goal 1 % is not reached; KED (none) is "
-                      "at 13 %"),
+                      "the linear dynamic-geometric-stiffness model does not have: its running frequencies "
+                      "differ from Exudyn's tangent about the steady cycle by 0.27 % RMS (running_eigenvalues_"
+                      "steady_cycle), and a 0.27 % frequency shift alone moves the native cycle by 1.85 % / "
+                      "1.47 % (docs/verification.md); 3 % is 1.4x the measured value; the goal 1 % is not "
+                      "reached; KED (none) is at 13 %"),
         600.0: (0.30, "measured 18 % X / 21 % Y (KED: 117 %), far above the discretisation errors: the "
                       "remaining physics is large at 600 rpm (harmonics next to the first frozen mode); "
                       "0.30 is 1.4x the measured value; the goal 3 % is not reached"),
