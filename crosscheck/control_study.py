@@ -31,9 +31,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped
-from native_model.assembly import build_model
+from crosscheck.scenarios import exudyn_paper_stations, stiffness_damped, with_geometric_stiffness
+from native_model.assembly import assemble, build_model
 from native_model.errors import InputError, NumericalError
+from native_model.geometric import dynamic_steady_state, with_strains
 from native_model.mesh import common_dofs, mesh_from_stations
 from native_model.mpc import MPCPolicy, condense
 from native_model.observer import ObserverPolicy, design_filter
@@ -45,6 +46,7 @@ from native_model.periodic_plant import (
     LinearLaw,
     Measurement,
     affine_cycle,
+    boundary_angles,
     coarsen,
     held_input_maps,
     march_held,
@@ -73,7 +75,12 @@ class Settings:
     designs keep free on the design plant (for model error on the other plants);
     ``exudyn_substeps`` Exudyn time steps per controller step; ``paper_exudyn_cycles`` the
     cycles of the paper's controller on Exudyn (its loop is evaluated inside every Newton
-    iteration); ``bound_limits`` the limits of the bound table (None = unlimited).
+    iteration); ``bound_limits`` the limits of the bound table (None = unlimited);
+    ``geometric_stiffness`` the stiffening by the axial forces of the design model and the
+    native plants (None: the configuration's ``model.geometric_stiffness``; ``"dynamic"``,
+    the one that matches the Exudyn plant, see :func:`operating_point_model`), with
+    ``dynamic_subintervals`` per cycle for its nonlinear steady cycles and
+    ``operating_point_iterations`` re-linearisations about the optimal input's cycle.
     """
 
     name: str = "full"
@@ -91,15 +98,23 @@ class Settings:
     paper_exudyn_cycles: int = 4
     bound_limits: tuple = (250.0, 500.0, 1000.0, None)
     seed: int = 0
+    geometric_stiffness: str | None = "dynamic"
+    dynamic_subintervals: int = 1440
+    operating_point_iterations: int = 3
 
 
 FULL = Settings()
 QUICK = Settings("quick", plant_subintervals=120, hold=2, cycles=6, horizon=5, exudyn=False,
-                 bound_limits=(250.0, 500.0, None))
+                 bound_limits=(250.0, 500.0, None), geometric_stiffness=None)
 
 #: Settling band: the response is settled once it stays within this fraction of the steady
 #: joint peak of its steady cycle (the issue's "settling time to 5 %").
 SETTLING_BAND = 0.05
+#: DMD rank cut of :func:`transient_floquet`: singular values of the cycle-to-cycle
+#: differences below this fraction of the largest are taken for the solver's convergence
+#: floor (Exudyn's Newton tolerance, ~1e-8 of the state), not transient. A cut above a mode's
+#: share biases the others (a mode at 5e-5 cut at 1e-4 moved |mu|max by 1 %).
+TRANSIENT_RANK_TOL = 1e-6
 #: Input weights tried for the LQR (dimensionless: volts in units of the limit, outputs in
 #: units of the open-loop peak), from aggressive to gentle.
 R_GRID = tuple(10.0 ** np.arange(-3.0, 2.01, 0.25))
@@ -126,6 +141,8 @@ class Design:
     mpc_ref: tuple
     paper_gains: tuple
     timings: dict
+    operating_point: dict | None = None
+    strains: object = None
     phases: list | None = None
 
 
@@ -170,8 +187,15 @@ def _largest_r_fitting(design_run, limit):
 
 
 def make_design(cfg: Config, st: Settings, progress=print) -> Design:
-    """Bounds, LQR, FF + LQR and MPC reference on the design model (the paper mesh)."""
-    cfg = stiffness_damped(cfg)
+    """Bounds, LQR, FF + LQR and MPC reference on the design model; the paper's controller.
+
+    The paper's controller is designed as in the paper: on the paper mesh with the
+    configuration's own damping model (its assumed modal damping); every plant, and the
+    other designs, use stiffness-proportional damping.
+    """
+    paper_cfg = cfg
+    cfg = stiffness_damped(cfg if st.geometric_stiffness is None
+                           else with_geometric_stiffness(cfg, st.geometric_stiffness))
     limit = cfg.control.actuator_limit_V
     S, h = st.plant_subintervals, st.hold
     if h < 1 or S % h:
@@ -179,11 +203,16 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
     timings = {}
     t0 = time.perf_counter()
     model = build_model(cfg, design_mesh(cfg, st.design_mesh))
+    operating = strains = None
+    if cfg.model.geometric_stiffness == "dynamic":
+        progress("dynamic geometric stiffness: linearising about the optimal input's steady cycle")
+        model, strains, operating = operating_point_model(model, st, limit)
+        timings["operating_point_s"] = time.perf_counter() - t0
     fine = held_input_maps(model, S)
     coarse = coarsen(fine, h)
     C_mid = midpoint_output(model, S)
     cyc = affine_cycle(fine, C_mid, h)
-    open_peak = _joint(cyc.free)
+    open_peak = _joint(cyc.free) if operating is None else operating["nonlinear_joint_peak_m"][0]
     timings["maps_s"] = time.perf_counter() - t0
     progress(f"bound: LP and QP at {', '.join('unlimited' if x is None else f'{x:g} V' for x in st.bound_limits)}")
     bounds, rms_bounds = {}, {}
@@ -220,9 +249,55 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
     ff_lqr = {"r": r_ff, "gain": gain_ff, "ff": ff, "law": LinearLaw(gain_ff.K, y_ff, ff.v)}
     opt = bounds.get(limit) or min_peak(cyc, limit)
     mpc_ref = (periodic_state(coarse, opt.v)[:-1], opt.v)
-    ctrl = precompute(build_model(cfg, "paper"), S, control=True, path="full").controller
+    ctrl = precompute(build_model(paper_cfg, "paper"), S, control=True, path="full").controller
     return Design(cfg, st, model, fine, coarse, C_mid, Q, open_peak, bounds, rms_bounds, whole, lqr,
-                  ff_lqr, mpc_ref, (ctrl.Fx, ctrl.v2), timings)
+                  ff_lqr, mpc_ref, (ctrl.Fx, ctrl.v2), timings, operating, strains)
+
+
+def nonlinear_cycle(base, subintervals: int, v: np.ndarray):
+    """Steady cycle of the model with the dynamic geometric stiffness (its own axial strains,
+    :func:`native_model.geometric.dynamic_steady_state`) under the periodic held input `v`
+    (S_c, n_a): the fixed-point solution and its steady joint peak of the coupler midpoint."""
+    Sc, na = v.shape
+    if subintervals % Sc:
+        raise InputError(f"dynamic_subintervals {subintervals} must be a multiple of the {Sc} controller steps")
+    gains = (np.zeros((subintervals, na, 2 * base.n_dof)), np.repeat(v, subintervals // Sc, axis=0))
+    sol = dynamic_steady_state(base, subintervals, control=True, gains=gains)
+    r = sol.result.response
+    mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(base, np.mod(r.crank_angle, 2 * np.pi)), r.q)
+    return sol, _joint(mid)
+
+
+def operating_point_model(base, st: Settings, limit: float):
+    """The design model of the dynamic geometric stiffness: linearised about the steady
+    cycle of the optimal input.
+
+    With the dynamic setting the stiffening ``eps(q) K_geo`` depends on the response, so
+    the plant is not linear in the input: the optimal input of the model with the
+    uncontrolled cycle's strains frozen (exact for the uncontrolled cycle) changes the
+    strains. Iterated: strains of the nonlinear steady cycle under the current input
+    (:func:`nonlinear_cycle`) -> model with those strains frozen -> its optimal input
+    (peak LP at `limit`), `st.operating_point_iterations` times from zero input. Returns the
+    last model, its frozen strains (:class:`~native_model.geometric.StrainTable` per
+    element) and the history: nonlinear steady joint peak under each input (the first:
+    uncontrolled; the last: under the final optimum) and the LP's predicted peaks.
+    """
+    S, h, Sd = st.plant_subintervals, st.hold, st.dynamic_subintervals
+    v = np.zeros((S // h, len(base.cfg.actuators)))
+    peaks, predicted = [], []
+    for it in range(st.operating_point_iterations + 1):
+        sol, peak = nonlinear_cycle(base, Sd, v)
+        peaks.append(peak)
+        if it == st.operating_point_iterations:
+            break
+        table = sol.strains
+        model = with_strains(base, table)
+        maps = held_input_maps(model, S)
+        opt = min_peak(affine_cycle(maps, midpoint_output(model, S), h), limit)
+        v = opt.v
+        predicted.append(opt.value)
+    return model, table, {"nonlinear_joint_peak_m": peaks, "linearised_bound_m": predicted,
+                          "dynamic_subintervals": Sd, "iterations": st.operating_point_iterations}
 
 
 def whole_linkage(model, fine, hold, bounds, limit) -> dict:
@@ -283,10 +358,26 @@ def native_plant(name: str, d: Design, mesh, noise: float, seed: int) -> NativeP
         model, maps, T = d.model, d.fine, None
     else:
         model = build_model(d.cfg, mesh)
+        if d.strains is not None:
+            model = with_strains(model, inherited_strains(d.strains, d.model.mesh, model.mesh))
         maps = held_input_maps(model, S)
         T = state_map(model, d.model)
     return NativePlant(name, model, maps, midpoint_output(model, S), sensor_output(model, S), T, noise,
                        np.random.default_rng(seed))
+
+
+def inherited_strains(table, coarse_mesh, fine_mesh):
+    """Element strains for `fine_mesh` whose elements each lie inside one element of
+    `coarse_mesh`: each takes its parent's (the strain is constant per element)."""
+    parent = []
+    for el in fine_mesh.elements:
+        hit = [i for i, p in enumerate(coarse_mesh.elements)
+               if p.link == el.link and p.s0 - 1e-12 <= el.s0 and el.s1 <= p.s1 + 1e-12]
+        if len(hit) != 1:
+            raise InputError(f"element {el.link}[{el.index}] is not inside one element of the design mesh")
+        parent.append(hit[0])
+    parent = np.array(parent)
+    return lambda motion: table(motion)[:, parent]
 
 
 def design_mesh(cfg: Config, spec: str):
@@ -387,6 +478,32 @@ def fd_floquet(step, y0: np.ndarray, scale: np.ndarray) -> np.ndarray:
         e[i] = 1e-6 * scale[i]
         J[:, i] = (step(y0 + e) - base) / e[i]
     return np.linalg.eigvals(J)
+
+
+def transient_floquet(cycle_states: np.ndarray, rank_tol: float = TRANSIENT_RANK_TOL) -> np.ndarray:
+    """Floquet multipliers identified from a transient: DMD of the cycle-to-cycle differences.
+
+    `cycle_states` (n_c + 1, m) are what the loop exposes at the starts of consecutive cycles
+    (any linear function of its state, e.g. the measured plant DOF and the controller's
+    estimate). Near a periodic point of the one-cycle map ``x -> M x + c`` the differences
+    ``d_j = x_{j+1} - x_j`` obey ``d_{j+1} = M d_j`` exactly, whatever the periodic point, so
+    ``d_0 .. d_J`` span a Krylov space of ``M`` and the eigenvalues of ``M`` restricted to it
+    (the Ritz values of a DMD with the singular values above `rank_tol` of the largest) are
+    the multipliers the transient excites, the slowest-decaying first (Arnoldi on the cycle
+    map, with the plant's own transient as the perturbed runs). Needs no linearisation of
+    the plant: used on Exudyn, checked against the exact Jacobian on the native plants.
+    """
+    x = np.asarray(cycle_states, float)
+    x = x / (np.max(np.abs(x), axis=0) + 1e-300)
+    d = np.diff(x, axis=0).T
+    if d.shape[1] < 3:
+        raise InputError("transient_floquet: needs at least 4 cycle starts")
+    X, Y = d[:, :-1], d[:, 1:]
+    U, sv, Vt = np.linalg.svd(X, full_matrices=False)
+    r = int(np.sum(sv > rank_tol * sv[0]))
+    A = U[:, :r].T @ Y @ Vt[:r].T / sv[:r]
+    mu = np.linalg.eigvals(A)
+    return mu[np.argsort(-np.abs(mu))]
 
 
 # --- rows ---------------------------------------------------------------------------------
@@ -529,6 +646,37 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
     return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v, "floquet": mu}
 
 
+def mpc_cost_per_step(d: Design, holds=None, cycles: int = 2) -> list:
+    """The MPC's QP solve time per step against the controller step (the real-time budget).
+
+    For every hold (plant subintervals per controller step; default: the divisors of S from
+    1 to 4 S / S_c of the study's) the MPC is rebuilt at that rate with the study's horizon
+    in steps (so the same QP size), weights and input weight, tracking the bound's optimal
+    input resampled at the new steps (and its steady cycle), and marched `cycles` cycles on
+    the design plant. Median and 95th percentile of the solve times, s.
+    """
+    S, limit, na = d.st.plant_subintervals, d.cfg.control.actuator_limit_V, d.coarse.n_inputs
+    if holds is None:
+        holds = [h for h in range(1, 4 * d.st.hold + 1) if S % h == 0]
+    v0 = d.mpc_ref[1]
+    out = []
+    for h in holds:
+        coarse = coarsen(d.fine, h)
+        Sc = coarse.subintervals
+        v_ref = v0[(np.arange(Sc) * v0.shape[0]) // Sc]
+        Q = output_weight(d.C_mid[::h], d.open_peak)
+        R = input_weight(d.lqr["r"], limit, na)
+        gain = periodic_lqr(coarse.Phi, coarse.GD, Q, R)
+        pol = MPCPolicy(condense(coarse.Phi, coarse.GD, Q, R, gain.P, d.st.horizon),
+                        periodic_state(coarse, v_ref)[:-1], v_ref, limit)
+        march_held(d.fine, h, pol, cycles, limit=limit)
+        ts = np.array(pol.solve_times)
+        out.append({"hold": h, "controller_steps_per_cycle": Sc, "step_s": coarse.dt,
+                    "median_s": float(np.median(ts)), "p95_s": float(np.percentile(ts, 95)),
+                    "median_fraction_of_step": float(np.median(ts) / coarse.dt)})
+    return out
+
+
 def observer_error_multipliers(d: Design) -> np.ndarray:
     """Floquet multipliers of the Kalman filter's prior error on the design model,
     ``e_{k+1} = A_k (I - L_k C_k) e_k``."""
@@ -584,17 +732,30 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     if name.startswith("paper"):
         Fx, v2 = d.paper_gains
         lim = limit if name == "paper_clipped" else None
+        steps = Sc * st.exudyn_substeps
         r = ex.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=float(st.paper_exudyn_cycles),
-                                    steps_per_cycle=Sc * st.exudyn_substeps)
+                                    steps_per_cycle=steps)
         t, mid, v = r.time, r.coupler_mid, r.actuator_voltages
         k = np.floor(np.mod(r.crank_angle, 2 * np.pi) / (2 * np.pi) * S).astype(int) % S
         raw = np.einsum("nai,ni->na", Fx[k], np.concatenate([r.qdot, r.q], axis=1)) + v2[k]
         sat = np.max(np.abs(raw), axis=1) > limit * (1 + CLIP_TOL) if lim is not None else np.zeros(len(t), bool)
+        starts = np.concatenate([r.qdot, r.q], axis=1)[::steps]
     else:
-        run = run_held(cfg, policy_of(d, name), st.cycles, Sc, st.exudyn_substeps, limit)
+        pol = policy_of(d, name)
+        recovered = name in FULL_STATE and not exudyn_measures_state(d)
+        run = run_held(cfg, RecoveredState(pol, recovered_state_maps(d)) if recovered else pol, st.cycles, Sc,
+                       st.exudyn_substeps, limit)
         t, mid, v, sat = run.time, run.coupler_mid, run.voltages, run.saturated
+        starts = run.sample_states[::Sc]
+        if isinstance(pol, ObserverPolicy):
+            starts = np.concatenate([starts, np.array(pol.estimates)[::Sc]], axis=1)
     m = _metrics(d, name, t, mid, v, sat, open_peak)
     m["wall_time_s"] = time.perf_counter() - t0
+    mu = transient_floquet(starts)
+    m["floquet_max_abs"] = float(np.abs(mu[0]))
+    m["floquet_method"] = "transient"
+    if not name.startswith("paper") and recovered:
+        m["state"] = "recovered from the paper-mesh DOF"
     return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v}
 
 
@@ -608,6 +769,43 @@ def exudyn_measures_state(d: Design) -> bool:
     from exudyn_model import native_dof_names
 
     return tuple(native_dof_names(d.cfg)) == tuple(d.model.dof_names)
+
+
+def recovered_state_maps(d: Design) -> np.ndarray:
+    """``(S_c, 2 N, 2 N_p)``: the design model's state from the paper-mesh DOF the Exudyn
+    plant measures, at every controller boundary.
+
+    The DOF the paper mesh lacks (the patch-end nodes) are recovered statically from the
+    measured ones, ``q_e = -K_ee^-1 K_em q_m`` (Guyan's condensation, ``K`` the frozen
+    stiffness at the boundary's crank angle; their inertia and the actuator moments at the
+    patch ends neglected), and their rates by the same map. Measured on the native design
+    plant (S = 120): the recovered state is off by 7 % (RMS, displacements), the MPC's
+    reduction of the joint peak changes from 36.5 % to 36.4 %. What a full-state controller
+    designed on the patch-ends model sees on a plant that exposes the paper-mesh state only.
+    """
+    m = common_dofs(d.model.mesh, build_model(d.cfg, "paper").mesh)
+    N = d.model.n_dof
+    e = np.setdiff1d(np.arange(N), m)
+    S, h = d.st.plant_subintervals, d.st.hold
+    K = assemble(d.model, boundary_angles(S)[::h], d.cfg.operation.crank_speed, damping="none").K_structural
+    Tq = np.zeros((K.shape[0], N, m.size))
+    Tq[:, m, np.arange(m.size)] = 1.0
+    Tq[:, e, :] = -np.linalg.solve(K[:, e][:, :, e], K[:, e][:, :, m])
+    T = np.zeros((K.shape[0], 2 * N, 2 * m.size))
+    T[:, :N, :m.size] = Tq
+    T[:, N:, m.size:] = Tq
+    return T
+
+
+class RecoveredState:
+    """A full-state policy fed :func:`recovered_state_maps` of the measured paper-mesh state."""
+
+    def __init__(self, policy, T: np.ndarray):
+        self.policy, self.T = policy, T
+
+    def __call__(self, c: int, meas: Measurement) -> np.ndarray:
+        """The voltages of step `c` from the state recovered from `meas`."""
+        return self.policy(c, Measurement(self.T[c] @ meas.state, meas.sensors))
 
 
 # --- the study ----------------------------------------------------------------------------
@@ -656,11 +854,13 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
     rows, series, spill = {}, {}, None
     for pname, plant in plants.items():
         rows[pname], series[pname] = {}, {}
-        open_peak = None
+        # dynamic: the native plants are linearised about the optimum's cycle; every row is
+        # measured against the nonlinear uncontrolled steady peak
+        open_peak = None if d.operating_point is None else d.open_peak
         for name in ROWS:
             progress(f"{pname}: {LABELS[name]}")
             r = run_native_row(d, plant, name, open_peak)
-            if name == "uncontrolled":
+            if name == "uncontrolled" and open_peak is None:
                 open_peak = r["metrics"]["steady_joint_peak_m"]
             if name == "observer_mpc" and plant.state_map is not None:
                 spill = spillover(d, plant, r["floquet"])
@@ -670,8 +870,6 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
         rows["exudyn"], series["exudyn"] = {}, {}
         open_peak = None
         for name in ROWS:
-            if name in FULL_STATE and not exudyn_measures_state(d):
-                continue
             progress(f"exudyn: {LABELS[name]}")
             r = run_exudyn_row(d, name, open_peak)
             if name == "uncontrolled":
@@ -689,11 +887,13 @@ def run_control_study(cfg: Config, st: Settings = FULL, progress=print):
                    "whole_linkage": d.whole_linkage, "lqr_input_weight": d.lqr["r"],
                    "ff_lqr_input_weight": d.ff_lqr["r"], "ff_limit_V": st.ff_fraction * limit,
                    "ff_bound_m": d.ff_lqr["ff"].value, "timings_s": d.timings,
+                   "geometric_stiffness": d.cfg.model.geometric_stiffness, "operating_point": d.operating_point,
                    "patch_capacitance_F": {p.link: patch_capacitance(d.cfg, p) for p in d.cfg.actuators},
                    "solvers": {"lp": "highs", "qp": "qpoases", "mpc": "qpoases"}},
         "rows": rows,
         "labels": LABELS,
         "spillover_native_fine": spill,
+        "mpc_cost_per_step": mpc_cost_per_step(d),
         "goal_met_by": goal(rows, limit),
     }
     return results, series

@@ -97,6 +97,23 @@ def report_markdown(res: dict) -> str:
     if mpc:
         lines += ["", f"MPC real-time cost: median {mpc['median'] * 1e3:.3f} ms per step, 95th percentile "
                       f"{mpc['p95'] * 1e3:.3f} ms, against the {mpc['budget_per_step'] * 1e3:.3f} ms controller step."]
+    cost = res.get("mpc_cost_per_step")
+    if cost:
+        lines += ["", "MPC cost per step against the controller step (same horizon in steps, native design plant):", "",
+                  "| steps per cycle | step (ms) | QP median (ms) | QP 95th percentile (ms) | median / step |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {c['controller_steps_per_cycle']} | {c['step_s'] * 1e3:.3f} | {c['median_s'] * 1e3:.3f} | "
+                  f"{c['p95_s'] * 1e3:.3f} | {c['median_fraction_of_step']:.2f} |" for c in cost]
+    op = res["design"].get("operating_point")
+    if op:
+        pk = op["nonlinear_joint_peak_m"]
+        lines += ["", "Dynamic geometric stiffness: the design model and the native plants are linearised about the "
+                      "steady cycle of the optimal input (strains frozen), re-linearised "
+                      f"{op['iterations']} times. Nonlinear steady joint peak (fixed point, {op['dynamic_subintervals']} "
+                      f"subintervals): uncontrolled {_mm(pk[0])} mm, under each iterate's optimum "
+                      + ", ".join(_mm(x) for x in pk[1:]) + " mm; the linearised LP bounds "
+                      + ", ".join(_mm(x) for x in op["linearised_bound_m"]) + " mm. Every row's reduction is against "
+                      "its plant's own uncontrolled peak, the native plants' against the nonlinear one."]
     sp = res.get("spillover_native_fine")
     if sp:
         lines += ["", "Spillover (observer-based MPC on `native_fine`): closed-loop Floquet max |mu| "

@@ -90,3 +90,32 @@ def test_control_study_quick_end_to_end(tmp_path):
     assert nat["mpc"]["settling_time_s"] < nat["paper_clipped"]["settling_time_s"]
     assert nat["paper_clipped"]["saturated_fraction"] > 0.5
     assert "mpc" in res["goal_met_by"]["native"]
+
+
+def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map():
+    """Iterates of ``x -> M x + c`` from an arbitrary start, seen through a linear map onto
+    more coordinates than there are modes (the Exudyn loop exposes 60+ coordinates): the DMD of the cycle-to-cycle differences returns the
+    eigenvalues of ``M`` of largest modulus (to round-off) without knowing the fixed point.
+    From the iterates themselves (not their differences) the unknown fixed point spoils it
+    (the check can fail)."""
+    from crosscheck.control_study import transient_floquet
+
+    rng = np.random.default_rng(1)
+    lam = np.array([0.35 + 0.1j, 0.35 - 0.1j, -0.2, 0.08, 0.02, 0.005])
+    blocks = np.diag(lam.real)
+    blocks[0, 1], blocks[1, 0] = lam[0].imag, -lam[0].imag
+    V = rng.standard_normal((6, 6))
+    M = V @ blocks @ np.linalg.inv(V)
+    c = rng.standard_normal(6)
+    x = [rng.standard_normal(6)]
+    for _ in range(9):
+        x.append(M @ x[-1] + c)
+    P = rng.standard_normal((10, 6))
+    seen = np.array(x) @ P.T
+    mu = transient_floquet(seen)
+    assert np.abs(mu[0]) == pytest.approx(abs(lam[0]), rel=1e-6)
+    assert np.sort_complex(mu[:3]) == pytest.approx(np.sort_complex(lam[:3]), abs=1e-6)
+    # the defect: a DMD of the iterates themselves (a sequence whose differences they are)
+    # sees the fixed point as a mode at 1
+    wrong = transient_floquet(np.cumsum(seen, axis=0))
+    assert abs(np.abs(wrong[0]) - 1.0) < 1e-6
