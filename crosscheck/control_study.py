@@ -649,15 +649,15 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
 def mpc_cost_per_step(d: Design, holds=None, cycles: int = 2) -> list:
     """The MPC's QP solve time per step against the controller step (the real-time budget).
 
-    For every hold (plant subintervals per controller step; default: the divisors of S from
-    1 to 4 S / S_c of the study's) the MPC is rebuilt at that rate with the study's horizon
+    For every hold (plant subintervals per controller step; default: 1, 2 and 1, 2 and 4
+    times the study's, those that divide S) the MPC is rebuilt at that rate with the study's horizon
     in steps (so the same QP size), weights and input weight, tracking the bound's optimal
     input resampled at the new steps (and its steady cycle), and marched `cycles` cycles on
     the design plant. Median and 95th percentile of the solve times, s.
     """
     S, limit, na = d.st.plant_subintervals, d.cfg.control.actuator_limit_V, d.coarse.n_inputs
     if holds is None:
-        holds = [h for h in range(1, 4 * d.st.hold + 1) if S % h == 0]
+        holds = sorted(h for h in {1, 2, d.st.hold, 2 * d.st.hold, 4 * d.st.hold} if S % h == 0)
     v0 = d.mpc_ref[1]
     out = []
     for h in holds:
