@@ -263,7 +263,9 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     strains = qs.strains[np.arange(ang.size) % qs.strains.shape[0]]
     for it in range(1, FIXED_POINT_MAX + 1):
         _, yp = monodromy(p, controlled)
-        y0 = scipy.linalg.lu_solve(lu, yp)
+        y0 = scipy.linalg.lu_solve(lu, yp, check_finite=False)
+        if not np.all(np.isfinite(y0)):
+            raise NumericalError(f"dynamic geometric stiffness: the fixed point diverges (iteration {it})")
         resp = march(p if controlled else without_control(p), 1, None, y0=y0)
         new = element_strains(base, resp.q, ang)
         change = _relative_change(new, strains)

@@ -21,6 +21,7 @@ import numpy as np
 from native_model.assembly import LinkageModel, assemble, build_model
 from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError, NumericalError
+from native_model.geometric import FIXED_POINT_TOL, dynamic_march, dynamic_steady_state
 from native_model.parameters import Config
 from native_model.simulation import (
     SCHEMES,
@@ -157,13 +158,48 @@ def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
     """March from rest (saturating if controlled); the steady cycle is added by :func:`_with_steady`."""
     limit = cfg.control.actuator_limit_V
     p = prop if on else without_control(prop)
-    resp = march(p, cycles, limit if on else None)
-    per = p.samples_per_cycle
+    return _sampled(model, cfg, p, march(p, cycles, limit if on else None))
+
+
+def _sampled(model, cfg, prop, resp: Response, ss=None, smid=None) -> _Run:
+    """`resp` of `prop` with its coupler midpoint and sensor voltages."""
+    per = prop.samples_per_cycle
     Cmid, Ds = _outputs(model, cfg, per)
     k = np.arange(resp.q.shape[0]) % per            # the system is periodic in the angle
     mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
     vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
-    return _Run(p, resp, mid, vs, None, None)
+    return _Run(prop, resp, mid, vs, ss, smid)
+
+
+def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict]:
+    """The uncontrolled case with the geometric stiffness of its own strains (paper scheme,
+    `S` subintervals): the transient iterated cycle by cycle, the steady cycle by its fixed
+    point (:mod:`native_model.geometric`; a fixed point that does not converge or diverges
+    raises :class:`NumericalError`). Returns the run and the fixed-point record."""
+    try:
+        with np.errstate(all="ignore"):   # a diverging iteration is reported below, once
+            tr = dynamic_march(model, S, cycles, None, path=path)
+            st = dynamic_steady_state(model, S, path=path)
+    except NumericalError as exc:
+        raise NumericalError(f"the dynamic geometric-stiffness iteration at {S} subintervals per cycle "
+                             f"failed: {exc}") from None
+    per = tr.propagators.samples_per_cycle
+    smid = np.einsum("nij,nj->ni", _outputs(model, cfg, per)[0][np.arange(per + 1) % per], st.result.response.q)
+    record = {"tolerance": FIXED_POINT_TOL, "converged": True,
+              "transient_iterations_per_cycle": tr.iterations, "transient_strain_change": tr.change,
+              "steady_iterations": st.iterations[0], "steady_strain_change": st.change[0]}
+    return _sampled(model, cfg, tr.propagators, tr.result, st.result, smid), record
+
+
+def _dynamic_case(model, cfg, cycles: int, path: str, subintervals: int | None, tolerance: float):
+    """:func:`_dynamic_run` at ``S/2`` and ``S`` (paper scheme): ``(fine run, estimate,
+    fixed-point record of the fine run)``."""
+    S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
+    coarse, _ = _dynamic_run(model, cfg, cycles, S // 2, path)
+    fine, record = _dynamic_run(model, cfg, cycles, S, path)
+    est = _difference(fine, coarse, False)
+    est["meets_tolerance"] = bool(max(est.values()) <= tolerance)
+    return fine, est, record
 
 
 def _with_steady(model, cfg, run: _Run, on: bool) -> _Run:
@@ -258,14 +294,18 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     cycles = cfg.simulation.cycles if cycles is None else int(cycles)
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
-    if cfg.model.geometric_stiffness == "dynamic":
-        raise InputError("'dynamic' iterates the response's own axial strains, which only the cross-check "
-                         "does; the study takes 'none' or 'quasi_static'", "model.geometric_stiffness")
+    dynamic = cfg.model.geometric_stiffness == "dynamic"
+    if dynamic and path != "full":
+        raise InputError("'dynamic' geometric stiffness iterates the full-state response; use --path full",
+                         "path")
+    if dynamic and control != "off":
+        raise InputError("'dynamic' geometric stiffness runs the uncontrolled case only; use --control off",
+                         "control")
     if scheme not in SCHEMES:
         raise InputError(f"expected one of {', '.join(SCHEMES)}, got {scheme!r}", "scheme")
     if not tolerance > 0:
         raise InputError(f"expected a positive number, got {tolerance}", "tolerance")
-    scheme = "paper" if path == "modal" else scheme
+    scheme = "paper" if path == "modal" or dynamic else scheme   # the fixed point is on the paper scheme
     if subintervals is not None and int(subintervals) < 4:
         raise InputError(f"expected at least 4, got {subintervals}", "subintervals")
     if scheme == "paper" and subintervals is not None and (int(subintervals) % 2 or int(subintervals) < 8):
@@ -278,7 +318,10 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     cases, props = {}, {}
     for name in names:
         on = name == "controlled"
-        run, est = _converged_case(model, cfg, on, cycles, scheme, path, subintervals, tolerance)
+        if dynamic:
+            run, est, fixed = _dynamic_case(model, cfg, cycles, path, subintervals, tolerance)
+        else:
+            run, est = _converged_case(model, cfg, on, cycles, scheme, path, subintervals, tolerance)
         if bar is not None:
             bar.update(cycles)
         p, resp, ss = run.prop, run.resp, run.ss
@@ -292,6 +335,8 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
              "periodic_steady": cycle_metrics(cycle_time, smid, T).as_dict(),
              "steps_per_cycle": p.subintervals,
              "time_error_estimate": est}
+        if dynamic:
+            m["geometric_stiffness_fixed_point"] = fixed
         if on:
             m.update(_control_metrics(cfg, p, resp, ss.response.voltages))
             if m["steady_state_saturates"]:
