@@ -653,7 +653,7 @@ def mpc_cost_per_step(d: Design, holds=None, cycles: int = 2) -> list:
     times the study's, those that divide S) the MPC is rebuilt at that rate with the study's horizon
     in steps (so the same QP size), weights and input weight, tracking the bound's optimal
     input resampled at the new steps (and its steady cycle), and marched `cycles` cycles on
-    the design plant. Median and 95th percentile of the solve times, s.
+    the design plant. Median and 95th percentile of the solve times (wall and CPU), s.
     """
     S, limit, na = d.st.plant_subintervals, d.cfg.control.actuator_limit_V, d.coarse.n_inputs
     if holds is None:
@@ -670,10 +670,11 @@ def mpc_cost_per_step(d: Design, holds=None, cycles: int = 2) -> list:
         pol = MPCPolicy(condense(coarse.Phi, coarse.GD, Q, R, gain.P, d.st.horizon),
                         periodic_state(coarse, v_ref)[:-1], v_ref, limit)
         march_held(d.fine, h, pol, cycles, limit=limit)
-        ts = np.array(pol.solve_times)
+        ts, cpu = np.array(pol.solve_times), np.array(pol.solve_cpu_times)
         out.append({"hold": h, "controller_steps_per_cycle": Sc, "step_s": coarse.dt,
                     "median_s": float(np.median(ts)), "p95_s": float(np.percentile(ts, 95)),
-                    "median_fraction_of_step": float(np.median(ts) / coarse.dt)})
+                    "median_cpu_s": float(np.median(cpu)), "p95_cpu_s": float(np.percentile(cpu, 95)),
+                    "median_cpu_fraction_of_step": float(np.median(cpu) / coarse.dt)})
     return out
 
 

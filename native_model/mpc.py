@@ -84,6 +84,9 @@ class MPCPolicy:
     ----------
     solve_times : list of float
         Wall time of every QP solve, s.
+    solve_cpu_times : list of float
+        CPU time of this thread for every QP solve, s (what a dedicated core would take:
+        on a loaded machine the wall time also counts the waits for a core).
     """
 
     def __init__(self, phases, y_ref, v_ref, limit, solver: str = "qpoases"):
@@ -100,6 +103,7 @@ class MPCPolicy:
             self._qp = casadi.conic("mpc", solver, {"h": casadi.Sparsity.dense(nv, nv),
                                                     "a": casadi.Sparsity(0, nv)}, opts)
         self.solve_times: list[float] = []
+        self.solve_cpu_times: list[float] = []
 
     def bounds(self, k: int):
         """Bounds on ``u`` over the horizon from phase k."""
@@ -114,8 +118,9 @@ class MPCPolicy:
         ph = self.phases[k]
         lb, ub = self.bounds(k)
         with quiet_stdout():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             res = self._qp(h=ph.H, g=ph.F @ e0, lbx=lb, ubx=ub)
+            self.solve_cpu_times.append(time.thread_time() - c0)
             self.solve_times.append(time.perf_counter() - t0)
         if not self._qp.stats().get("success", False):
             raise NumericalError(f"MPC QP failed at step {k}: {self._qp.stats().get('return_status')}")

@@ -100,10 +100,12 @@ def report_markdown(res: dict) -> str:
     cost = res.get("mpc_cost_per_step")
     if cost:
         lines += ["", "MPC cost per step against the controller step (same horizon in steps, native design plant):", "",
-                  "| steps per cycle | step (ms) | QP median (ms) | QP 95th percentile (ms) | median / step |",
-                  "|---|---|---|---|---|"]
-        lines += [f"| {c['controller_steps_per_cycle']} | {c['step_s'] * 1e3:.3f} | {c['median_s'] * 1e3:.3f} | "
-                  f"{c['p95_s'] * 1e3:.3f} | {c['median_fraction_of_step']:.2f} |" for c in cost]
+                  "| steps per cycle | step (ms) | QP CPU median (ms) | CPU 95th percentile (ms) | CPU median / step | "
+                  "wall median (ms) | wall 95th percentile (ms) |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {c['controller_steps_per_cycle']} | {c['step_s'] * 1e3:.3f} | {c['median_cpu_s'] * 1e3:.3f} | "
+                  f"{c['p95_cpu_s'] * 1e3:.3f} | {c['median_cpu_fraction_of_step']:.2f} | {c['median_s'] * 1e3:.3f} | "
+                  f"{c['p95_s'] * 1e3:.3f} |" for c in cost]
     op = res["design"].get("operating_point")
     if op:
         pk = op["nonlinear_joint_peak_m"]
