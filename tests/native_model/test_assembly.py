@@ -144,3 +144,53 @@ def test_coupler_midpoint_interpolation_at_a_node(paper_cfg):
     q = np.random.default_rng(1).normal(size=model.n_dof)
     d = point_displacement(model, q, "coupler", 0.5 * paper_cfg.links.coupler.length, [0.3])[0]
     assert np.allclose(d, [q[model.mesh.dof("coupler.n2.X")], q[model.mesh.dof("coupler.n2.Y")]])
+
+
+def test_point_displacement_reproduces_a_cubic_field_between_nodes(paper_cfg):
+    """The elements interpolate the axial displacement linearly and the transverse one by cubic
+    Hermite functions, so a field with ``U(s)`` linear and ``V(s)`` cubic along the coupler (set at
+    its nodes, with the slope ``V'`` as the rotation, in fixed-frame components) is returned
+    exactly at any station between the nodes, at any crank angle; only rounding remains."""
+    model = build_model(paper_cfg)
+    th1 = 0.7
+    theta = model.fourbar.links(np.array([th1]), 0.0)["coupler"].angle[0]
+    c, sn = np.cos(theta), np.sin(theta)
+
+    def U(s):
+        return 1e-4 + 2e-3 * s
+
+    def V(s):
+        return 3e-4 * s - 2e-3 * s**2 + 5e-3 * s**3
+
+    def dV(s):
+        return 3e-4 - 4e-3 * s + 1.5e-2 * s**2
+
+    q = np.zeros(model.n_dof + 1)                                  # last: the ground slot
+    for el, dofs in zip(model.mesh.elements, model.mesh.element_dofs):
+        if el.link == "coupler":
+            for s, nd in ((el.s0, dofs[:3]), (el.s1, dofs[3:])):
+                q[nd] = [c * U(s) - sn * V(s), sn * U(s) + c * V(s), dV(s)]
+    q = q[:-1]
+    L = paper_cfg.links.coupler.length
+    for s in L * np.array([0.07, 0.31, 0.5, 0.62, 0.93]):
+        want = [c * U(s) - sn * V(s), sn * U(s) + c * V(s)]
+        got = point_displacement(model, q, "coupler", s, [th1])[0]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-17)
+
+
+def test_free_linkage_has_five_zero_frequency_modes_which_modal_damping_leaves_undamped(paper_cfg):
+    """Without the clamp at O and the pin at C the linkage is an open chain of three links pinned
+    at A and B: three rigid-body modes and the two joint rotations, five frozen frequencies zero
+    to round-off (measured <= 3e-3 rad/s, from omega^2 ~ eps omega_max^2 of either sign) below
+    the first elastic one (572 rad/s). Modal
+    damping ``M Phi diag(2 zeta omega) Phi^T M`` gives them no damping: C is finite and a rigid
+    translation feels no damping force (measured 7.8e-8 of |C| |v|: the round-off frequencies)."""
+    from native_model.assembly import frozen_frequencies_rad
+    from native_model.mesh import build_mesh
+    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    w = frozen_frequencies_rad(free, [0.3])[0]
+    assert np.all(w[:5] < 1e-2) and w[5] > 500.0
+    C = assemble(free, [0.3], 0.0, damping="modal").C[0]
+    v = np.array([1.0 if n.endswith(".X") else 0.0 for n in free.mesh.dof_names])   # shift along X
+    assert np.all(np.isfinite(C))
+    assert np.abs(C @ v).max() <= 1e-6 * np.abs(C).max() * np.abs(v).max()

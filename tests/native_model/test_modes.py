@@ -182,7 +182,7 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
 
 def test_frozen_modes_of_an_unsupported_linkage_are_refused(paper_cfg):
     """Without the clamp at O and the pin at C the linkage has three rigid-body modes and
-    its mechanism mode: the frozen stiffness is singular (smallest eigenvalue ~1e-6 of round-off
+    the rotations at its two joints: the frozen stiffness is singular (smallest eigenvalue ~1e-6 of round-off
     against ~1e5), which is reported instead of returned as frequencies."""
     from native_model.errors import NumericalError
     from native_model.mesh import build_mesh

@@ -199,3 +199,36 @@ def test_each_coupling_is_local_to_its_own_patches(paper_cfg, kind):
                                atol=1e-13 * np.abs(getattr(a, kept)).max())
     assert np.abs(getattr(a, kept)).max() > 0
     assert getattr(b, removed).size == 0 and getattr(a, removed).size > 0
+
+
+def test_actuator_dielectric_term_is_the_layer_pair_capacitance(paper_cfg):
+    """``G_a`` (the dielectric term of eq. 9, ``-d^2 W / dv^2``) of each actuator, summed over
+    the elements its patch covers, is the capacitance of its two layers in parallel, parallel
+    plates ``2 xi33T b L_p / h_a`` from the material data (xi33T = eps_r eps_0): round-off."""
+    model = build_model(paper_cfg)
+    mat = paper_cfg.materials.actuator
+    xi = mat.relative_permittivity * paper_cfg.materials.vacuum_permittivity_F_m
+    for i, p in enumerate(paper_cfg.actuators):
+        total = sum(float(np.sum(c.G_a[np.asarray(a) == i]))
+                    for c, a in zip(model.constants, model.actuator_of))
+        assert total == pytest.approx(2 * xi * p.width * p.length / p.layer_thickness, rel=1e-12)
+
+
+def test_joint_rotary_inertias_add_to_their_nodes_rotation_only(paper_cfg):
+    """Rotary inertias at the joints A and B (the paper gives point masses only: 0 there) add
+    ``I_A`` to the mass matrix at the crank's end rotation and ``I_B`` at the coupler's end
+    rotation, nothing elsewhere, at any angle (a rotation DOF is the same in the link and the
+    fixed frame): round-off of the other entries."""
+    IA, IB = 1e-4, 2e-4
+    base = build_model(paper_cfg)
+    cfg = with_overrides(paper_cfg, joint_masses={"A_inertia_kg_m2": IA, "B_inertia_kg_m2": IB})
+    model = build_model(cfg)
+    want = np.zeros((model.n_dof + 1, model.n_dof + 1))
+    for link, inertia in (("crank", IA), ("coupler", IB)):
+        e = max((k for k, el in enumerate(model.mesh.elements) if el.link == link),
+                key=lambda k: model.mesh.elements[k].s1)
+        r = model.mesh.element_dofs[e][5]                      # the element's right rotation
+        want[r, r] += inertia
+    angles = np.radians([0.0, 140.0])
+    dM = assemble(model, angles, 0.0, damping="none").M - assemble(base, angles, 0.0, damping="none").M
+    np.testing.assert_allclose(dM, np.broadcast_to(want[:-1, :-1], dM.shape), rtol=0, atol=1e-15)
