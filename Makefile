@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast lint install clean mutation
+.PHONY: run bench test test-fast lint install clean mutation
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,9 @@ install: $(STAMP)
 
 run: $(STAMP)
 	$(BIN)/flexlink crosscheck --out results/crosscheck
+
+bench: $(STAMP)
+	$(BIN)/flexlink bench --out results/bench
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

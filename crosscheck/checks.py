@@ -61,28 +61,32 @@ def frequency_checks(fr: dict) -> list:
 
 #: Matched-physics steady NRMSE (native ``dynamic`` vs Exudyn, max of X and Y) allowed at each
 #: speed, per cross-check size, with the measurement it comes from. Full: mesh 4, native
-#: S = 1440, Exudyn T/2000, 12 cycles; Exudyn's own discretisation error by refinement at 398 /
+#: Radau 180 steps per cycle, Exudyn T/2000 run until a cycle changes by <= 1e-4 (5, 7, 11, 15
+#: cycles at 100, 200, 398, 600 rpm); Exudyn's own discretisation error by refinement at 398 /
 #: 600 rpm: T/4000 changes its cycle by 0.09 % / 0.21 %, mesh 8 by 0.03 % / 0.27 %; the native
-#: mesh 8 changes the 398 rpm NRMSE from 2.12 % to 2.09 %. Quick: mesh 2, S = 720, 8 Exudyn cycles.
+#: mesh 8 changes the 398 rpm NRMSE from 2.12 % to 2.09 %. (Until 2026-12 the native side ran
+#: the paper scheme at S = 1440, itself 0.3-0.7 % of the peak off the converged cycle; the
+#: NRMSE values moved by < 0.1 % with the converged Radau cycle.) Quick: mesh 2, 120 Radau steps.
 MATCHED_STEADY_NRMSE = {
     "full": {
-        100.0: (0.01, "the goal 1 %; measured 0.09 % X / 0.13 % Y, of the order of the discretisation "
-                      "errors of both solvers (0.1-0.3 %)"),
-        200.0: (0.01, "the goal 1 %; measured 0.13 % X / 0.08 % Y, of the order of the discretisation errors"),
-        398.0: (0.03, "measured 2.1 % X / 2.0 % Y, 10x the discretisation errors of both solvers: physics "
+        100.0: (0.01, "the goal 1 %; measured 0.02 % X / 0.04 % Y, below the discretisation errors of both "
+                      "solvers (0.1-0.3 %)"),
+        200.0: (0.01, "the goal 1 %; measured 0.07 % X / 0.14 % Y, of the order of the discretisation errors"),
+        398.0: (0.03, "measured 2.05 % X / 2.01 % Y, 10x the discretisation errors of both solvers: physics "
                       "the linear dynamic-geometric-stiffness model does not have: its running frequencies "
                       "differ from Exudyn's tangent about the steady cycle by 0.27 % RMS (running_eigenvalues_"
                       "steady_cycle), and a 0.27 % frequency shift alone moves the native cycle by 1.85 % / "
                       "1.47 % (docs/verification.md); 3 % is 1.4x the measured value; the goal 1 % is not "
                       "reached; KED (none) is at 13 %"),
-        600.0: (0.30, "measured 18 % X / 21 % Y (KED: 117 %), far above the discretisation errors: the "
+        600.0: (0.30, "measured 17.6 % X / 21.9 % Y (KED: 119 %), far above the discretisation errors: the "
                       "remaining physics is large at 600 rpm (harmonics next to the first frozen mode); "
                       "0.30 is 1.4x the measured value; the goal 3 % is not reached"),
     },
     "quick": {
-        100.0: (0.01, "the goal 1 %; measured 0.28 % (mesh 2, 8 Exudyn cycles)"),
-        398.0: (0.06, "measured 4.1 % at the quick sizes (mesh 2, S = 720, 8 Exudyn cycles; 2.1 % at the "
-                      "full sizes), 1.4x; KED (none) is at 13.5 %"),
+        100.0: (0.01, "the goal 1 %; measured 0.04 % (mesh 2; 0.28 % with 8 fixed Exudyn cycles)"),
+        398.0: (0.06, "measured 4.1 % at the quick sizes with 8 fixed Exudyn cycles and the paper scheme at "
+                      "S = 720 (2.06 % with Exudyn to its steady state and 120 Radau steps; 2.05 % at the "
+                      "full sizes); KED (none) is at 13.5 %"),
     },
 }
 

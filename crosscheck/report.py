@@ -149,6 +149,10 @@ def _discretisation_lines(unc) -> list:
             + d["how"] + ".", "", _table(rows, ["refinement", "NRMSE X", "NRMSE Y"]), ""]
 
 
+def _tol(x) -> str:
+    return "not set" if x is None else f"{x:.1e}"
+
+
 def _table(rows, head) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
@@ -188,13 +192,12 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
            "remaining difference is the rotary inertia (rho*I) that KED includes and the ANCF cable does not.",
            "", "![frequencies](frequencies.png)", "", "![convergence](convergence.png)", ""]
     md += ["## Uncontrolled response (stiffness-proportional damping on both sides)", "",
-           f"Mesh {unc['mesh']} (patch-end nodes) on both; native, S = {unc['native_subintervals']} per cycle: "
-           "`none` and `quasi_static` on the default time scheme (L-stable Radau collocation, steady cycle "
-           "by Newton-Krylov shooting), `dynamic` on the paper's scheme (matrices frozen per subinterval, "
-           "exact exponential) as the fixed point of its own axial strains (periodic solves with the "
-           "quasi-static model's monodromy matrix); "
-           f"Exudyn: generalized-alpha, T/{unc['exudyn_steps_per_cycle']}, "
-           f"cycle {unc['exudyn_cycles']} of a run from the same start. `none` is the paper's KED; the difference "
+           f"Mesh {unc['mesh']} (patch-end nodes) on both; native: Radau IIA collocation, "
+           f"{unc['native_subintervals']} steps per cycle, steady cycle by Newton-Krylov shooting (the `dynamic` "
+           f"variant: fixed point of its own axial strains at the collocation stages); Exudyn: generalized-alpha, "
+           f"T/{unc['exudyn_steps_per_cycle']}, cycle {unc['exudyn_cycles']} of a run from the same start, the "
+           f"first whose change from the previous cycle is at most {_tol(unc['exudyn_steady_tolerance'])} "
+           f"(NRMSE; measured {_tol(unc['exudyn_last_cycle_change'])}). `none` is the paper's KED; the difference "
            f"of `none` from Exudyn is the measured model-form error of the KED assumption, `{MATCHED}` is the "
            "matched-physics comparison.", "",
            _table([[v, ax.upper(), f"{c['native_peak_m'][ax] * 1e3:.4f}", f"{c['exudyn_peak_m'][ax] * 1e3:.4f}",
@@ -208,9 +211,11 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
            _table([[f"{s['rpm']:g}", v, f"{s['native'][v]['nrmse']['x']:.4f}", f"{s['native'][v]['nrmse']['y']:.4f}",
                     f"{s['native'][v]['peak_difference']['x']:+.4f}", f"{s['native'][v]['peak_difference']['y']:+.4f}",
                     f"{s['native'][v]['native_peak_m']['x'] * 1e3:.4f}", f"{s['exudyn_peak_m']['x'] * 1e3:.4f}",
-                    _estimate(s)] for s in sweep for v in s["native"]],
+                    _estimate(s), f"{s['exudyn_cycles']} ({_tol(s['exudyn_last_cycle_change'])})"]
+                   for s in sweep for v in s["native"]],
                   ["rpm", "geometric stiffness", "NRMSE X", "NRMSE Y", "peak diff X", "peak diff Y",
-                   "native peak X (mm)", "Exudyn peak X (mm)", "est. discretisation error"]),
+                   "native peak X (mm)", "Exudyn peak X (mm)", "est. discretisation error",
+                   "Exudyn cycles (last change)"]),
            "", SWEEP_EXPLANATION, "", "![sweep](speed_sweep.png)", ""]
     md += ["## Closed loop: native controller on both plants", "",
            f"Controller designed on the native paper-mesh model (S = {cl['subintervals']} gain sets per cycle, "
@@ -234,10 +239,38 @@ def write_report(out: Path, results: dict, data: dict, cfg) -> list:
     tm = results["timing_s"]
     md += ["## Speed", "", _table([[k, f"{v:.3g}"] for k, v in tm["detail"].items()], ["what", "seconds"]),
            "", f"Native / Exudyn wall time for the same steady uncontrolled cycle: {tm['ratio_native_to_exudyn']:.3g}.", "",
+           *_benchmark_lines(results["benchmarks"]),
            "## Versions", "", _table([[k, v] for k, v in results["versions"].items()], ["package", "version"]), ""]
     write_atomic(out / "report.md", "\n".join(md) + "\n")
     write_atomic(out / "results.json", json_text(results))
     return [out / "report.md", out / "results.json", *figures]
+
+
+def _benchmark_lines(b: dict) -> list:
+    def fmt(v):
+        return "not measured" if v is None else f"{v:.3g}"
+    lines = ["## Targets of the fast propagation (issue 11)", "",
+             _table([[w, fmt(v), g, "" if m is None else ("met" if m else "**not met**")] for w, v, g, m in b["targets"]],
+                    ["target", "measured", "goal", ""]), ""]
+    if "cost_vs_dof" not in b:
+        return lines + ["The other targets are measured by `flexlink bench --out DIR` and shown here with "
+                        "`flexlink crosscheck --bench DIR/bench.json`.", ""]
+    d, st = b["cost_vs_dof"], b["steady_uncontrolled_mesh4"]
+    ex = st.get("exudyn", {})
+    lines += [f"From `flexlink bench` (medians in one process; load average {fmt(b['load_average'][0])} at its start, "
+              f"{fmt(b['load_average'][1])} at its end). Steady cycle at mesh 4: native {fmt(st['cpu_s'])} s CPU / "
+              f"{fmt(st['wall_s'])} s wall ({st['steps']} Radau steps, error {st['error']:.1e}); Exudyn "
+              f"{ex.get('cycles', '-')} cycles {fmt(ex.get('cpu_s'))} s CPU / {fmt(ex.get('wall_s'))} s wall (it repeats "
+              f"its cycle to {st['tolerance']:g} after {ex.get('cycles_to_repeat_within_tolerance', '-')} cycles); "
+              f"before: the paper scheme at S = 1440, {fmt(st['paper_scheme_S1440']['cpu_s'])} s CPU, error "
+              f"{st['paper_scheme_S1440']['error']:.1e}.", "",
+              _table([[m, r["dof"], fmt(r["cpu_s"]), fmt(r["wall_s"])] for m, r in d["by_mesh"].items()],
+                     ["elements per link", "DOF", f"steady state, {d['steps']} steps: CPU s", "wall s"]),
+              "", f"Fitted exponent of cost ~ DOF^p: {fmt(d['fitted_exponent'])} (CPU), "
+              f"{fmt(d['fitted_exponent_wall'])} (wall).", ""]
+    if b.get("figure"):
+        lines += [f"![cost against DOF]({b['figure']})", ""]
+    return lines
 
 
 SWEEP_EXPLANATION = (

@@ -27,15 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
-from native_model.assembly import assemble, build_model
+from native_model.assembly import assemble, build_model, point_displacement
 from native_model.cycle_metrics import cycle_metrics, last_cycle, peak_rms
 from native_model.errors import InputError, NumericalError
-from native_model.geometric import FIXED_POINT_TOL, dynamic_march, dynamic_steady_state
+from native_model.geometric import FIXED_POINT_TOL, QuasiStaticSteps, dynamic_steady_cycle, dynamic_transient
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
 from native_model.simulation import (
-    coupler_midpoint_operator,
     march,
     precompute,
     steady_state,
@@ -52,19 +51,30 @@ class Settings:
     meshes: tuple            # refined meshes (elements per link), ascending, ratio 2
     modes: int
     response_mesh: int       # mesh of both response models
-    subintervals: int        # native subintervals per cycle for responses
-    exudyn_cycles: int       # cycles to march Exudyn to its steady state
+    subintervals: int        # native Radau steps per cycle of the steady responses
+    exudyn_cycles: int       # most cycles to march Exudyn to its steady state
     steps_per_cycle: int     # Exudyn time steps per cycle
     closed_loop_cycles: int
     control_subintervals: int
     sweep_rpm: tuple
     refine: tuple = ()       # speeds at which both solvers' discretisation errors are estimated
+    plant_subintervals: int = 1440       # native closed-loop plant: subintervals per cycle
+    exudyn_steady_tolerance: float | None = None   # cycle-to-cycle NRMSE that ends Exudyn's run
 
 
-FULL = Settings("full", tuple(range(0, 360, 45)), (8, 16, 32), 6, 4, 1440, 12, 2000, 3, 360,
-                (100.0, 200.0, 398.0, 600.0), (398.0, 600.0))
-QUICK = Settings("quick", (0, 90, 180, 270), (8, 16), 6, 2, 720, 8, 2000, 1, 360,
-                 (100.0, 398.0))
+#: Exudyn's run to steady state stops at the first cycle that differs from the previous one
+#: by at most this NRMSE (coupler midpoint, max of X, Y; at most ``exudyn_cycles``). 1e-4 is
+#: 1/9 of Exudyn's own time-discretisation error at 398 rpm (T/4000 vs T/2000: 9e-4) and
+#: 1/100 of the tightest matched check (1 %). Measured on mesh 4 (20-cycle runs): the cycle
+#: where it stops is within 6e-7 (100 rpm, cycle 5), 2.4e-5 (398 rpm, cycle 11) and 6.1e-5
+#: (600 rpm, cycle 15) of cycle 20, i.e. below the change itself (the transient decays by
+#: 0.03-0.5 per cycle).
+EXUDYN_STEADY_TOLERANCE = 1e-4
+
+FULL = Settings("full", tuple(range(0, 360, 45)), (8, 16, 32), 6, 4, 180, 30, 2000, 3, 360,
+                (100.0, 200.0, 398.0, 600.0), (398.0, 600.0), 1440, EXUDYN_STEADY_TOLERANCE)
+QUICK = Settings("quick", (0, 90, 180, 270), (8, 16), 6, 2, 120, 20, 2000, 1, 360,
+                 (100.0, 398.0), (), 720, EXUDYN_STEADY_TOLERANCE)
 
 
 def exudyn_paper_stations(cfg: Config) -> dict:
@@ -150,49 +160,56 @@ def with_geometric_stiffness(cfg: Config, setting: str) -> Config:
     return with_overrides(cfg, model={"geometric_stiffness": setting})
 
 
-def native_steady_cycle(model, S: int):
+def native_steady_cycle(model, steps: int):
     """``(propagators, steady state, fixed-point record)`` of the uncontrolled steady cycle
-    with the model's geometric-stiffness setting (the dynamic one by its fixed point)."""
+    by Radau collocation with `steps` per cycle, with the model's geometric-stiffness setting
+    (the dynamic one by its fixed point, :func:`~native_model.geometric.dynamic_steady_cycle`)."""
     if model.cfg.model.geometric_stiffness == "dynamic":
-        sol = dynamic_steady_state(model, S)
+        sol = dynamic_steady_cycle(model, steps)
         return sol.propagators, sol.result, {"iterations": sol.iterations[0], "strain_change": sol.change[0],
                                              "tolerance": FIXED_POINT_TOL}
-    prop = precompute(model, S, path="full")
+    prop = precompute(model, steps)
     return prop, steady_state(prop), None
 
 
-def _native_steady(cfg: Config, mesh, S: int) -> dict:
-    t0 = time.perf_counter()
+def _native_steady(cfg: Config, mesh, steps: int) -> dict:
+    t0 = time.process_time()
     model = build_model(cfg, mesh)
-    prop, ss, fixed = native_steady_cycle(model, S)
-    t1 = time.perf_counter()
-    t2 = time.perf_counter()
-    march(prop, 1)
-    t3 = time.perf_counter()
+    prop, ss, fixed = native_steady_cycle(model, steps)
     per = prop.samples_per_cycle
     ang = np.arange(per) * 2 * np.pi / per
-    mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), ss.response.q[:-1])
+    mid = coupler_midpoint(model, ss.response.q[:-1], ang)
     Ds = assemble(model, ang, cfg.operation.crank_speed, damping="none").D_s
     vs = np.einsum("nij,nj->ni", Ds, ss.response.q[:-1])
     T = cfg.operation.period
     return {"time": np.arange(per) * T / per, "coupler_mid": mid, "sensor_voltages": vs,
             "floquet_max_abs": ss.floquet_max_abs, "dof": model.n_dof, "fixed_point": fixed,
-            "timing_s": {"steady_cycle": t1 - t0, "per_cycle": t3 - t2}}
+            "steps": steps, "timing_s": {"steady_cycle_cpu": time.process_time() - t0}}
 
 
-def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, feedback=None) -> dict:
+def coupler_midpoint(model, q: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Elastic (X, Y) of the coupler midpoint (n, 2) of displacements `q` (n, N) at `angles`."""
+    return point_displacement(model, q, "coupler", 0.5 * model.cfg.links.coupler.length, angles)
+
+
+def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, feedback=None,
+                       steady_tolerance: float | None = None) -> dict:
+    """Exudyn's last cycle of a run of (at most, with `steady_tolerance`) `cycles` cycles."""
     import exudyn_model as ex
 
-    t0 = time.perf_counter()
-    r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, feedback=feedback)
-    wall = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = ex.simulate(cfg, cycles=float(cycles), steps_per_cycle=steps, mesh=mesh, feedback=feedback,
+                    steady_tolerance=steady_tolerance)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     T = cfg.operation.period
     keep = last_cycle(r.time, T)
     if not np.all(np.isfinite(r.coupler_mid)):
         raise NumericalError("the Exudyn response became non-finite")
-    return {"time": r.time[keep] - (cycles - 1) * T, "coupler_mid": r.coupler_mid[keep],
+    n = int(round(r.cycles))
+    return {"time": r.time[keep] - (n - 1) * T, "coupler_mid": r.coupler_mid[keep],
             "sensor_voltages": r.sensor_voltages[keep], "actuator_voltages": r.actuator_voltages[keep],
-            "full": r, "timing_s": {"total": wall, "per_cycle": r.wall_time_s / cycles}}
+            "full": r, "cycles": n, "last_change": r.cycle_changes[-1] if r.cycle_changes else None,
+            "timing_s": {"total": wall, "total_cpu": cpu, "per_cycle": r.wall_time_s / n}}
 
 
 def _on_grid(t_src, y_src, t_dst, period):
@@ -228,8 +245,145 @@ COMPARISON_KEYS = ("nrmse", "peak_difference", "lag_s", "native_peak_m", "exudyn
                    "native_floquet_max_abs", "fixed_point", "geometric_stiffness")
 
 
+# --- running the independent pieces in parallel ---------------------------------------------
+def _silent(msg) -> None:
+    """A progress callback that prints nothing (inside worker processes)."""
+
+
+def _timed(fn, args):
+    t0 = time.perf_counter()
+    return fn(*args), time.perf_counter() - t0
+
+
+def run_tasks(tasks: dict, jobs: int = 1, progress=print) -> dict:
+    """Results of independent ``key -> (function, args)`` tasks, by key.
+
+    With ``jobs > 1`` the tasks run in that many worker processes (forked: the libraries are
+    already imported), submitted in the order given (put the longest first); otherwise here,
+    one after the other. `progress` gets one line per finished task.
+    """
+    out = {}
+    if jobs <= 1 or len(tasks) <= 1:
+        for key, (fn, args) in tasks.items():
+            out[key], dt = _timed(fn, args)
+            progress(f"{_name(key)} done ({dt:.1f} s)")
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+        futures = {pool.submit(_timed, fn, args): key for key, (fn, args) in tasks.items()}
+        for f in as_completed(futures):
+            key = futures[f]
+            out[key], dt = f.result()
+            progress(f"{_name(key)} done ({dt:.1f} s)")
+    return out
+
+
+#: Rough CPU seconds of each kind of task (measured on the full settings), to start the
+#: longest first so that the worker processes finish together.
+_COST = {"closed loop, native plant": 20.0, "closed loop, Exudyn plant": 4.0, "Exudyn steady cycle": 4.0,
+         "Exudyn steady cycle, half step": 2.0, "Exudyn steady cycle, half mesh": 2.0,
+         "native steady cycle": 0.5, "native steady cycle, half step": 0.5, "native steady cycle, half mesh": 0.3,
+         "frozen frequencies": 2.0}
+
+
+def _cost(key) -> float:
+    c = _COST.get(key[0], 1.0)
+    if key[-1] == "dynamic":
+        c *= 1.5
+    if key[0].startswith("Exudyn steady") and isinstance(key[1], float):
+        c *= key[1] / 400.0     # more cycles to steady state at higher speed
+    return c
+
+
+def longest_first(tasks: dict) -> dict:
+    """`tasks` ordered by their estimated cost, largest first."""
+    return dict(sorted(tasks.items(), key=lambda kv: -_cost(kv[0])))
+
+
+def _name(key) -> str:
+    return " ".join(f"{k:g} rpm" if isinstance(k, float) else str(k) for k in key)
+
+
+def _uncontrolled_tasks(cfg: Config, st: Settings, rpm: float | None, exudyn_cfg: Config | None,
+                        variants: tuple) -> dict:
+    """The independent runs of :func:`uncontrolled_response` at one speed."""
+    c = stiffness_damped(cfg, rpm)
+    ce = stiffness_damped(cfg if exudyn_cfg is None else exudyn_cfg, rpm)
+    r = c.operation.crank_speed_rpm
+    mesh, S, spc = st.response_mesh, st.subintervals, st.steps_per_cycle
+    tol = st.exudyn_steady_tolerance
+    tasks = {("Exudyn steady cycle", r): (_exudyn_last_cycle, (ce, mesh, st.exudyn_cycles, spc, None, tol))}
+    if r in st.refine:
+        half = max(1, mesh // 2)
+        tasks[("Exudyn steady cycle, half step", r)] = (_exudyn_last_cycle,
+                                                        (ce, mesh, st.exudyn_cycles, spc // 2, None, tol))
+        tasks[("Exudyn steady cycle, half mesh", r)] = (_exudyn_last_cycle,
+                                                        (ce, half, st.exudyn_cycles, spc, None, tol))
+        cm = with_geometric_stiffness(c, _primary(variants))
+        tasks[("native steady cycle, half step", r)] = (_native_steady, (cm, mesh, S // 2))
+        tasks[("native steady cycle, half mesh", r)] = (_native_steady, (cm, half, S))
+    for v in variants:
+        tasks[("native steady cycle", r, v)] = (_native_steady, (with_geometric_stiffness(c, v), mesh, S))
+    return tasks
+
+
+def _primary(variants: tuple) -> str:
+    return MATCHED if MATCHED in variants else variants[0]
+
+
+#: Orders of convergence used to turn a refinement difference into an error estimate of the
+#: finer run, ``difference / (2^p - 1)``: Radau IIA in time (order 5; fitted 4.8 on the
+#: linkage), generalized-alpha (2) and, for the meshes, 2 (an upper estimate: the cubic
+#: elements converge at 4 on the frequencies).
+REFINEMENT_ORDER = {"native_time": 5, "native_mesh": 2, "exudyn_time": 2, "exudyn_mesh": 2}
+
+
+def _uncontrolled_result(cfg: Config, st: Settings, rpm: float | None, variants: tuple, done: dict) -> dict:
+    """The comparison of :func:`uncontrolled_response` from the results of its tasks."""
+    c = stiffness_damped(cfg, rpm)
+    rpm_ = c.operation.crank_speed_rpm
+    T = c.operation.period
+    exu = done[("Exudyn steady cycle", rpm_)]
+    primary = _primary(variants)
+    out = {"rpm": rpm_, "mesh": st.response_mesh, "native_subintervals": st.subintervals,
+           "native_scheme": "radau", "exudyn_cycles": exu["cycles"], "exudyn_max_cycles": st.exudyn_cycles,
+           "exudyn_last_cycle_change": exu["last_change"], "exudyn_steady_tolerance": st.exudyn_steady_tolerance,
+           "exudyn_steps_per_cycle": st.steps_per_cycle,
+           "native": {}, "timing_s": {"exudyn": exu["timing_s"], "native": {}}}
+    nats = {}
+    for v in variants:
+        nat = nats[v] = done[("native steady cycle", rpm_, v)]
+        cmp_ = compare_steady(nat, exu, T)
+        cmp_.update({"geometric_stiffness": v, "native_floquet_max_abs": nat["floquet_max_abs"],
+                     "fixed_point": nat["fixed_point"]})
+        out["native"][v] = cmp_
+        out["timing_s"]["native"][v] = nat["timing_s"]["steady_cycle_cpu"]
+    if rpm_ in st.refine:
+        half_mesh = max(1, st.response_mesh // 2)
+        runs = {"native_time": done[("native steady cycle, half step", rpm_)],
+                "native_mesh": done[("native steady cycle, half mesh", rpm_)],
+                "exudyn_time": done[("Exudyn steady cycle, half step", rpm_)],
+                "exudyn_mesh": done[("Exudyn steady cycle, half mesh", rpm_)]}
+        d = out["discretisation"] = {
+            "how": (f"NRMSE of each solver's cycle against itself at half the time resolution "
+                    f"(native {st.subintervals // 2} Radau steps per cycle, Exudyn T/{st.steps_per_cycle // 2}) "
+                    f"and at mesh {half_mesh}; the error of the finer run is this difference over (2^p - 1), "
+                    f"p = 5 for the native time steps (Radau IIA), 2 for Exudyn's (generalized-alpha) and 2 "
+                    f"for the meshes (an upper estimate: the cubic elements converge at 4 on the frequencies)"),
+            "geometric_stiffness": primary,
+            **{k: _self_difference(nats[primary] if k.startswith("native") else exu, r, T)
+               for k, r in runs.items()},
+        }
+        d["estimate"] = {ax: sum(d[k][ax] / (2 ** p - 1) for k, p in REFINEMENT_ORDER.items()) for ax in "xy"}
+    out.update({k: out["native"][primary][k] for k in COMPARISON_KEYS + ("time", "native_mid", "exudyn_mid")})
+    return out
+
+
 def uncontrolled_response(cfg: Config, st: Settings, rpm: float | None = None, progress=print,
-                          exudyn_cfg: Config | None = None, variants: tuple | None = None) -> dict:
+                          exudyn_cfg: Config | None = None, variants: tuple | None = None,
+                          jobs: int = 1) -> dict:
     """Steady uncontrolled cycle of Exudyn and of native variants (stiffness damping).
 
     Returns the comparison of every geometric-stiffness setting of `variants` (default: the
@@ -237,66 +391,36 @@ def uncontrolled_response(cfg: Config, st: Settings, rpm: float | None = None, p
     :data:`COMPARISON_KEYS` and the arrays also at the top level, for :data:`MATCHED` when it
     is among the variants, else the first) and, when ``st.refine`` holds this speed, each
     solver's discretisation error estimated by halving its resolution (``discretisation``).
-    ``exudyn_cfg`` (default `cfg`) lets a test give the Exudyn side a perturbed model.
+    ``exudyn_cfg`` (default `cfg`) lets a test give the Exudyn side a perturbed model; `jobs`
+    worker processes run the independent pieces (:func:`run_tasks`).
     """
     variants = (cfg.model.geometric_stiffness,) if variants is None else tuple(variants)
-    primary = MATCHED if MATCHED in variants else variants[0]
-    c = stiffness_damped(cfg, rpm)
-    ce = stiffness_damped(cfg if exudyn_cfg is None else exudyn_cfg, rpm)
-    rpm_ = c.operation.crank_speed_rpm
-    T = c.operation.period
-    progress(f"uncontrolled response at {rpm_:g} rpm (Exudyn, {st.exudyn_cycles} cycles)")
-    exu = _exudyn_last_cycle(ce, st.response_mesh, st.exudyn_cycles, st.steps_per_cycle)
-    out = {"rpm": rpm_, "mesh": st.response_mesh, "native_subintervals": st.subintervals,
-           "exudyn_cycles": st.exudyn_cycles, "exudyn_steps_per_cycle": st.steps_per_cycle,
-           "native": {}, "timing_s": {"exudyn": exu["timing_s"], "native": {}}}
-    nats = {}
-    for v in variants:
-        progress(f"uncontrolled response at {rpm_:g} rpm (native, geometric stiffness {v})")
-        nat = nats[v] = _native_steady(with_geometric_stiffness(c, v), st.response_mesh, st.subintervals)
-        cmp_ = compare_steady(nat, exu, T)
-        cmp_.update({"geometric_stiffness": v, "native_floquet_max_abs": nat["floquet_max_abs"],
-                     "fixed_point": nat["fixed_point"]})
-        out["native"][v] = cmp_
-        out["timing_s"]["native"][v] = nat["timing_s"]["steady_cycle"]
-    if rpm_ in st.refine:
-        progress(f"discretisation errors at {rpm_:g} rpm (each solver at half its time step and mesh)")
-        cm = with_geometric_stiffness(c, primary)
-        half_mesh = max(1, st.response_mesh // 2)
-        nat_dt = _native_steady(cm, st.response_mesh, st.subintervals // 2)
-        nat_h = _native_steady(cm, half_mesh, st.subintervals)
-        exu_dt = _exudyn_last_cycle(ce, st.response_mesh, st.exudyn_cycles, st.steps_per_cycle // 2)
-        exu_h = _exudyn_last_cycle(ce, half_mesh, st.exudyn_cycles, st.steps_per_cycle)
-        out["discretisation"] = {
-            "how": (f"NRMSE of each solver's cycle against itself at half the time resolution "
-                    f"(native S = {st.subintervals // 2}, Exudyn T/{st.steps_per_cycle // 2}) and at mesh "
-                    f"{half_mesh}; the error of the finer run is this difference over (2^p - 1), p = 2 "
-                    f"in time (native midpoint matrices, Exudyn generalized-alpha) and p = 4 in the mesh "
-                    f"(cubic elements, measured on the frequencies): upper estimates with p = 2 throughout"),
-            "geometric_stiffness": primary,
-            "native_time": _self_difference(nats[primary], nat_dt, T),
-            "native_mesh": _self_difference(nats[primary], nat_h, T),
-            "exudyn_time": _self_difference(exu, exu_dt, T),
-            "exudyn_mesh": _self_difference(exu, exu_h, T),
-        }
-        d = out["discretisation"]
-        out["discretisation"]["estimate"] = {
-            ax: sum(d[k][ax] for k in ("native_time", "native_mesh", "exudyn_time", "exudyn_mesh")) / 3.0
-            for ax in "xy"}
-    out.update({k: out["native"][primary][k] for k in COMPARISON_KEYS + ("time", "native_mid", "exudyn_mid")})
-    return out
+    rpm_ = stiffness_damped(cfg, rpm).operation.crank_speed_rpm
+    progress(f"uncontrolled response at {rpm_:g} rpm")
+    done = run_tasks(_uncontrolled_tasks(cfg, st, rpm, exudyn_cfg, variants), jobs, progress)
+    return _uncontrolled_result(cfg, st, rpm, variants, done)
 
 
-def speed_sweep(cfg: Config, st: Settings, done: dict | None = None, progress=print) -> list:
+def sweep_entry(r: dict) -> dict:
+    """The speed-sweep record of one :func:`uncontrolled_response` (all of :data:`VARIANTS`)."""
+    return {"rpm": r["rpm"], "exudyn_peak_m": r["exudyn_peak_m"], "exudyn_cycles": r["exudyn_cycles"],
+            "exudyn_last_cycle_change": r["exudyn_last_cycle_change"],
+            "native": {v: {k: r["native"][v][k] for k in COMPARISON_KEYS} for v in VARIANTS},
+            **({"discretisation": r["discretisation"]} if "discretisation" in r else {})}
+
+
+def speed_sweep(cfg: Config, st: Settings, done: dict | None = None, progress=print, jobs: int = 1) -> list:
     """The comparison at each speed of ``st.sweep_rpm`` (reusing `done` by rpm), per variant."""
-    done = done or {}
-    out = []
+    done = dict(done or {})
+    tasks = {}
     for rpm in st.sweep_rpm:
-        r = done.get(rpm) or uncontrolled_response(cfg, st, rpm, progress, variants=VARIANTS)
-        out.append({"rpm": r["rpm"], "exudyn_peak_m": r["exudyn_peak_m"],
-                    "native": {v: {k: r["native"][v][k] for k in COMPARISON_KEYS} for v in VARIANTS},
-                    **({"discretisation": r["discretisation"]} if "discretisation" in r else {})})
-    return out
+        if rpm not in done:
+            tasks.update(_uncontrolled_tasks(cfg, st, rpm, None, VARIANTS))
+    runs = run_tasks(tasks, jobs, progress)
+    for rpm in st.sweep_rpm:
+        if rpm not in done:
+            done[rpm] = _uncontrolled_result(cfg, st, rpm, VARIANTS, runs)
+    return [sweep_entry(done[rpm]) for rpm in st.sweep_rpm]
 
 
 def paper_mesh_controller(cfg: Config, S: int):
@@ -312,60 +436,70 @@ def paper_mesh_controller(cfg: Config, S: int):
     return model, ctrl.Fx, ctrl.v2
 
 
-def closed_loop(cfg: Config, st: Settings, progress=print, variants=VARIANTS) -> dict:
-    """The native controller (paper mesh) on the Exudyn plant and on the native plant of each
-    geometric-stiffness variant (``native[variant]``), from the paper's start."""
+def closed_loop_tasks(cfg: Config, st: Settings, variants=VARIANTS) -> dict:
+    """The independent runs of :func:`closed_loop` (the controller is designed here)."""
     c = stiffness_damped(cfg)
     S = st.control_subintervals
     lim = c.control.actuator_limit_V
-    progress("closed loop: native controller design and native plant")
     design_model, Fx, v2 = paper_mesh_controller(c, S)
     # the native plant on the same nodes as the Exudyn plant (paper nodes + patch ends); the
     # controller reads the paper-node DOF of its state
     plant = build_model(c, mesh_from_stations(exudyn_paper_stations(c), "paper+patch-ends"))
     idx = common_dofs(plant.mesh, design_model.mesh)
     Nf, Nc = plant.n_dof, design_model.n_dof
-    # the plant is propagated with the response scenario's finer subintervals (S = 360 is
-    # not converged for a transient, see tests/native_model/test_simulation.py); the gain
-    # schedule stays the controller's: Sp/S plant subintervals share one gain set
-    Sp = st.subintervals
+    # the plant is propagated with finer subintervals (S = 360 is not converged for a
+    # transient, see tests/native_model/test_simulation.py); the gain schedule stays the
+    # controller's: Sp/S plant subintervals share one gain set
+    Sp = st.plant_subintervals
     if Sp % S:
-        raise InputError(f"response subintervals {Sp} must be a multiple of the control subintervals {S}")
+        raise InputError(f"plant subintervals {Sp} must be a multiple of the control subintervals {S}")
     rep = Sp // S
     Fx_plant = np.zeros((Sp, Fx.shape[1], 2 * Nf))
     Fx_plant[:, :, idx] = np.repeat(Fx[:, :, :Nc], rep, axis=0)
     Fx_plant[:, :, Nf + idx] = np.repeat(Fx[:, :, Nc:], rep, axis=0)
     gains = (Fx_plant, np.repeat(v2, rep, axis=0))
     n = st.closed_loop_cycles
-    T = c.operation.period
-    native = {}
-    for v in variants:
-        progress(f"closed loop: native plant, geometric stiffness {v}")
-        native[v] = _native_transients(build_model(with_geometric_stiffness(c, v), plant.mesh), Sp, n, lim,
-                                       gains)
-
-    progress(f"closed loop: Exudyn plant, {n} cycle(s) (feedback inside every Newton iteration)")
     import exudyn_model as ex
 
-    exu_c = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle, ex.PeriodicStateFeedback(Fx, v2, lim))
-    progress("closed loop: Exudyn plant, uncontrolled")
-    exu_u = _exudyn_last_cycle(c, "paper", n, st.steps_per_cycle)
-    rc, ru = exu_c["full"], exu_u["full"]
+    tasks = {("closed loop, native plant", v): (_closed_loop_native, (c, v, plant.mesh, Sp, n, lim, gains))
+             for v in variants}
+    tasks[("closed loop, Exudyn plant", "controlled")] = (
+        _exudyn_last_cycle, (c, "paper", n, st.steps_per_cycle, ex.PeriodicStateFeedback(Fx, v2, lim)))
+    tasks[("closed loop, Exudyn plant", "uncontrolled")] = (_exudyn_last_cycle, (c, "paper", n, st.steps_per_cycle))
+    return tasks
+
+
+def _closed_loop_native(c: Config, variant: str, mesh, Sp: int, n: int, lim: float, gains) -> dict:
+    return _native_transients(build_model(with_geometric_stiffness(c, variant), mesh), Sp, n, lim, gains)
+
+
+def closed_loop_result(cfg: Config, st: Settings, done: dict, variants=VARIANTS) -> dict:
+    """The comparison of :func:`closed_loop` from the results of its tasks."""
+    c = stiffness_damped(cfg)
+    T = c.operation.period
+    exu_c = done[("closed loop, Exudyn plant", "controlled")]
+    rc, ru = exu_c["full"], done[("closed loop, Exudyn plant", "uncontrolled")]["full"]
     te = rc.time
     exu_peak = {name: cycle_metrics(r.time, r.coupler_mid, T).peak for name, r in (("controlled", rc), ("uncontrolled", ru))}
     exu_red = {ax: 1 - getattr(exu_peak["controlled"], ax) / getattr(exu_peak["uncontrolled"], ax) for ax in "xy"}
-    out = {"cycles": n, "subintervals": S, "plant_subintervals": Sp, "actuator_limit_V": lim,
+    out = {"cycles": st.closed_loop_cycles, "subintervals": st.control_subintervals,
+           "plant_subintervals": st.plant_subintervals, "actuator_limit_V": c.control.actuator_limit_V,
            "exudyn_peak_m": {name: p.as_dict() for name, p in exu_peak.items()},
            "exudyn_reduction_of_last_cycle_peak": exu_red,
            "exudyn_max_abs_voltage_V": float(np.abs(rc.actuator_voltages).max()),
            "exudyn_finite": bool(np.all(np.isfinite(rc.q))),
            "time": te, "exudyn_mid": rc.coupler_mid, "exudyn_uncontrolled_mid": ru.coupler_mid,
            "exudyn_voltages": rc.actuator_voltages,
-           "timing_s": {"exudyn_per_cycle": exu_c["timing_s"]["per_cycle"]}, "native": {}}
-    for v, nat in native.items():
+           "timing_s": {"exudyn_per_cycle": exu_c["timing_s"]["per_cycle"],
+                        "exudyn_cpu": exu_c["timing_s"]["total_cpu"], "native_cpu": {}},
+           "native": {}}
+    na = len(c.actuators)
+    for v in variants:
+        nat = done[("closed loop, native plant", v)]
         on = lambda name, j: np.interp(te, nat[name]["time"], nat[name]["signal"][:, j])  # noqa: E731
-        peak = {name: cycle_metrics(nat[name]["time"], nat[name]["signal"][:, :2], T).peak for name in nat}
-        na = len(c.actuators)
+        peak = {name: cycle_metrics(nat[name]["time"], nat[name]["signal"][:, :2], T).peak
+                for name in ("controlled", "uncontrolled")}
+        out["timing_s"]["native_cpu"][v] = nat["cpu_s"]
         out["native"][v] = {
             "geometric_stiffness": v,
             "peak_m": {name: p.as_dict() for name, p in peak.items()},
@@ -377,11 +511,20 @@ def closed_loop(cfg: Config, st: Settings, progress=print, variants=VARIANTS) ->
             "voltage_nrmse": [nrmse(rc.actuator_voltages[:, j], on("controlled", 2 + j)) for j in range(na)],
             "max_abs_voltage_V": float(np.abs(nat["controlled"]["signal"][:, 2:]).max()),
             "saturated_fraction": nat["controlled"]["saturated_fraction"],
-            "fixed_point": {name: nat[name]["fixed_point"] for name in nat},
+            "fixed_point": {name: nat[name]["fixed_point"] for name in ("controlled", "uncontrolled")},
             "mid": np.stack([on("controlled", j) for j in range(2)], 1),
             "voltages": np.stack([on("controlled", 2 + j) for j in range(na)], 1),
         }
     return out
+
+
+def closed_loop(cfg: Config, st: Settings, progress=print, variants=VARIANTS, jobs: int = 1) -> dict:
+    """The native controller (paper mesh) on the Exudyn plant and on the native plant of each
+    geometric-stiffness variant (``native[variant]``), from the paper's start; `jobs` worker
+    processes run the independent pieces (:func:`run_tasks`)."""
+    progress("closed loop: native controller design")
+    done = run_tasks(closed_loop_tasks(cfg, st, variants), jobs, progress)
+    return closed_loop_result(cfg, st, done, variants)
 
 
 def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
@@ -389,20 +532,29 @@ def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
     with its geometric-stiffness setting (``dynamic``: iterated cycle by cycle). Per run:
     ``time``, ``signal`` (coupler midpoint X, Y, then the actuator voltages), the saturated
     fraction and the fixed-point record."""
+    c0 = time.process_time()
     out = {}
-    dynamic = plant.cfg.model.geometric_stiffness == "dynamic"
-    prop = None if dynamic else precompute(plant, Sp, path="full", control=True, gains=gains)
-    for name, kw, lim in (("controlled", {"control": True, "gains": gains}, limit), ("uncontrolled", {}, None)):
+    # output every step (4 per gain subinterval at the full sizes): the saturated voltages
+    # are held over a subinterval, and the comparison interpolates them onto Exudyn's grid
+    res = 360.0 / Sp
+    if plant.cfg.model.geometric_stiffness == "dynamic":
+        qs = QuasiStaticSteps.of(plant, Sp, gains, resolution_deg=res)
+        runs = (("controlled", qs, limit), ("uncontrolled", qs.without_control(), None))
+    else:
+        prop = precompute(plant, Sp, path="full", control=True, gains=gains, resolution_deg=res)
+        runs = (("controlled", prop, limit), ("uncontrolled", without_control(prop), None))
+    for name, p, lim in runs:
         fixed = None
-        if dynamic:
-            sol = dynamic_march(plant, Sp, n, lim, path="full", **kw)
+        if isinstance(p, QuasiStaticSteps):
+            sol = dynamic_transient(p, n, lim)
             r = sol.result
             fixed = {"iterations": sol.iterations, "strain_change": sol.change, "tolerance": FIXED_POINT_TOL}
         else:
-            r = march(prop if kw else without_control(prop), n, lim)
+            r = march(p, n, lim)
         per = (r.q.shape[0] - 1) // n  # response samples per cycle (the scheme's output grid)
         ang = (np.arange(r.q.shape[0]) % per) * 2 * np.pi / per
-        mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(plant, ang), r.q)
+        mid = coupler_midpoint(plant, r.q, ang)
         out[name] = {"time": r.time, "signal": np.concatenate([mid, r.voltages], axis=1),
                      "saturated_fraction": float(np.mean(r.saturated[:-1])), "fixed_point": fixed}
+    out["cpu_s"] = time.process_time() - c0
     return out

@@ -160,6 +160,9 @@ class ExudynResponse:
         ``(n, n_actuators)`` V, ``cfg.actuators`` order (those of the converged states).
     wall_time_s : float
         Wall-clock time of the time integration.
+    cycle_changes : tuple
+        With a steady criterion (``simulate(steady_tolerance=...)``): the NRMSE change of
+        every cycle from the previous one, from the second cycle on.
     """
 
     time: np.ndarray
@@ -171,11 +174,54 @@ class ExudynResponse:
     sensor_voltages: np.ndarray
     actuator_voltages: np.ndarray
     wall_time_s: float
+    cycle_changes: tuple = ()
+
+    @property
+    def cycles(self) -> float:
+        """Crank cycles run (from :attr:`crank_angle`; fewer than asked when a steady
+        criterion ended the run)."""
+        return float((self.crank_angle[-1] - self.crank_angle[0]) / (2.0 * np.pi))
+
+
+class SteadyStop:
+    """Ends a run at the first cycle end where the cycle has become periodic.
+
+    After every whole cycle (from the second on) the coupler midpoint's elastic X and Y
+    over that cycle are compared with the previous cycle's: the change is the RMS of the
+    difference over the RMS of the cycle (max of X, Y; the NRMSE of the cross-check). The
+    run stops when the change is at most `tolerance`. The changes are kept in
+    :attr:`changes`. With the transient decaying geometrically by a factor ``rho < 1`` per
+    cycle the distance to the periodic cycle is ``change * rho / (1 - rho)``, i.e. at most
+    the change for ``rho <= 1/2`` (the linkage's runs: rho 0.03-0.5 per cycle).
+    """
+
+    def __init__(self, model, steps_per_cycle: int, step: float, tolerance: float):
+        self.model = model
+        self.n = int(steps_per_cycle)
+        self.step = float(step)
+        self.tolerance = float(tolerance)
+        self.changes: list = []
+        self._previous = None
+
+    def __call__(self, Us) -> bool:
+        """True at a cycle end where the change is within the tolerance."""
+        k = len(Us) - 1
+        if k % self.n or k == 0:
+            return False
+        th = np.array([self.model.drive(self.step * i)[0] for i in range(k - self.n + 1, k + 1)])
+        cycle = coupler_midpoint(self.model, np.asarray(Us[k - self.n + 1:]), th)
+        previous, self._previous = self._previous, cycle
+        if previous is None:
+            return False
+        change = float(np.max(np.sqrt(np.mean((cycle - previous) ** 2, axis=0) / np.mean(cycle ** 2, axis=0))))
+        self.changes.append(change)
+        return change <= self.tolerance
 
 
 def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_CYCLE,
              mesh="paper", feedback=None, controller=None, ramp: float | None = None,
-             progress: bool = False, feedback_jacobian: bool = True) -> ExudynResponse:
+             progress: bool = False, feedback_jacobian: bool = True,
+             steady_tolerance: float | None = None) -> ExudynResponse:
     """Transient of the linkage at constant crank speed from the rigid-body motion.
 
     The crank is driven at ``cfg.operation.crank_speed`` from crank angle 0; at t = 0 every
@@ -209,6 +255,10 @@ def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_
     feedback_jacobian : bool
         False: leave the feedback's Jacobian out of Newton (it then fails at useful gains;
         see ``tests/exudyn_model``).
+    steady_tolerance : float, optional
+        Stop at the first cycle end where the cycle changed from the previous one by at most
+        this NRMSE (:class:`SteadyStop`); `cycles` is then the most cycles run. The changes
+        are in ``cycle_changes`` of the result.
 
     Returns
     -------
@@ -228,14 +278,20 @@ def simulate(cfg: Config, cycles: float = 3.0, steps_per_cycle: int = STEPS_PER_
     model = build_linkage(cfg, mesh, 0.0, locked=False, beta=beta, ramp=ramp, feedback=feedback,
                           feedback_jacobian=feedback_jacobian)
     T = cfg.operation.period
-    t, U, Ut, V, wall = integrate(model, cycles * T, T / steps_per_cycle, progress)
+    stop = None
+    if steady_tolerance is not None:
+        if ramp is not None or not steady_tolerance > 0:
+            raise InputError("steady_tolerance: needs a positive tolerance and no ramp")
+        stop = SteadyStop(model, steps_per_cycle, T / steps_per_cycle, steady_tolerance)
+    t, U, Ut, V, wall = integrate(model, cycles * T, T / steps_per_cycle, progress, stop)
     drive = [model.drive(ti) for ti in t]
     th = np.array([d[0] for d in drive])
     om = np.array([d[1] for d in drive])
     q, qd = native_state(model, U, Ut, th, om)
     mid = coupler_midpoint(model, U, th)
     vs = sensor_voltages(model, U, th)
-    return ExudynResponse(t, th, mid, q, qd, list(model.dof_names), vs, V, wall)
+    return ExudynResponse(t, th, mid, q, qd, list(model.dof_names), vs, V, wall,
+                          () if stop is None else tuple(stop.changes))
 
 
 def simulate_closed_loop(cfg: Config, gains, offsets, *, limit: float | None = None,

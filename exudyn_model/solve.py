@@ -129,16 +129,19 @@ def solve_static(model: ExudynModel) -> np.ndarray:
     return u
 
 
-def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = False):
+def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = False, stop=None):
     """Run generalized-alpha on an assembled model; record the state after every step.
 
     The voltages of the model's feedback loop (if any) are recorded at the converged state
-    of every step.
+    of every step. ``stop(Us) -> bool``, called after every step with the list of recorded
+    ODE2 coordinates (initial state first), ends the run early when it returns True (e.g.
+    :class:`SteadyStop`: a periodic steady state reached before `t_end`).
 
     Returns
     -------
     t : numpy.ndarray
-        ``(n,)`` times (0 = initial state).
+        ``(n,)`` times (0 = initial state); fewer than ``t_end / step + 1`` when `stop` ended
+        the run.
     U, Ut : numpy.ndarray
         ``(n, n_coordinates)`` ODE2 coordinates and velocities.
     V : numpy.ndarray
@@ -177,8 +180,14 @@ def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = Fa
         Vs.append(voltages(t, u, ut))
         if progress and len(ts) % report == 0:
             print(f"exudyn: t = {t:.4f} / {t_end:.4f} s", file=sys.stderr, flush=True)
-        return bool(np.all(np.isfinite(u))) and (loop is None or loop.error is None)
+        if not (np.all(np.isfinite(u)) and (loop is None or loop.error is None)):
+            return False
+        if stop is not None and stop(Us):
+            stopped[0] = True
+            return False
+        return True
 
+    stopped = [False]
     mbs.SetPostStepUserFunction(post)
     ss = solver_settings(step, t_end, spectral_radius=SPECTRAL_RADIUS, tolerance=NEWTON_TOLERANCE)
     t0 = time.perf_counter()
@@ -193,7 +202,7 @@ def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = Fa
     if loop is not None and loop.error is not None:
         raise loop.error
     U = np.array(Us)
-    if ok is False or not np.all(np.isfinite(U)) or len(ts) < n_steps + 1:
+    if ok is False or not np.all(np.isfinite(U)) or (len(ts) < n_steps + 1 and not stopped[0]):
         raise NumericalError(
             f"Exudyn time integration stopped at t = {ts[-1]:.6g} s of {t_end:.6g} s")
     return np.array(ts), U, np.array(Uts), np.array(Vs), wall

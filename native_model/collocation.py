@@ -29,6 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dgbtrs as _dgbtrs
 
+# scipy's compiled CSR kernel (what ``csr_matrix @ vector`` runs), called on the steps' shared
+# pattern without building a matrix object per step (the object's checks cost 5-30 us a call)
+from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+
 from native_model.errors import NumericalError
 
 _S6 = np.sqrt(6.0)
@@ -108,6 +112,33 @@ def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
                     maps[:, :2, :, :2 * N], maps[:, :2, :, 2 * N], maps[:, :2, :, 2 * N + 1:])
 
 
+@dataclass(frozen=True)
+class StateFeedback:
+    """A state feedback held over each step of :class:`FactoredSteps`, in Woodbury form.
+
+    With ``v_i = Fx x_i + v2`` at every stage i the stage equations ``J a = r + U u`` (``U``
+    the stage input matrices, block diagonal over the stages; ``u = E x + v2 + G a`` from the
+    stage states of the module docstring) give ``(J - U G) a = r + U (E x + v2)``, solved as
+    ``a0 = J^-1 (...)``, ``a = a0 + Z (I - G Z)^-1 G a0`` with ``Z = J^-1 U``: one banded
+    solve and products with ``3 n_a`` columns per step.
+
+    Attributes (leading axis S, stage vectors in the banded order)
+    ----------
+    U : ndarray, shape (S, 3N, 3 n_a)
+    E : ndarray, shape (S, 3 n_a, 2N)
+    v2 : ndarray, shape (S, 3 n_a)
+    G : ndarray, shape (S, 3 n_a, 3N)
+    ZC : ndarray, shape (S, 3N, 3 n_a)
+        ``Z (I - G Z)^-1``.
+    """
+
+    U: np.ndarray
+    E: np.ndarray
+    v2: np.ndarray
+    G: np.ndarray
+    ZC: np.ndarray
+
+
 def _block_entries(rows: np.ndarray, cols: np.ndarray, N: int, blocks: list):
     """Row and column indices of the stacked entries of a block matrix whose nonzero blocks
     ``(I, J)`` share the pattern ``(rows, cols)`` of an N x N matrix."""
@@ -135,23 +166,28 @@ class FactoredSteps:
         ``r_banded = r[order]`` for stage vectors ``r`` (stage-major, length 3N).
     factors : tuple
         Per step, ``(lu, piv)`` of LAPACK ``gbtrf``.
-    L : tuple
-        Per step, the CSR matrix ``L_k`` (3N, 2N) of the module docstring, rows in the
-        banded order (as ``F``, ``B``).
+    L_indptr, L_indices : ndarray
+        CSR pattern of the matrices ``L_k`` (3N, 2N) of the module docstring, rows in the
+        banded order (as ``F``, ``B``), the same for all steps.
+    L_data : ndarray, shape (S, nnz)
+        Their values per step.
     F : ndarray, shape (S, 3N)
     B : ndarray, shape (S, 3N, n_a)
-    W : tuple
-        CSR (2N, 3N): the stage-i state is ``E_i x + W_i a`` (``a`` in the banded order).
+    unorder : ndarray
+        ``a = a_banded[unorder]`` back to the stage-major order: the stage-i state is
+        ``P_i = p + h sum_j A_ij a_j``, ``Q_i = q + h c_i p + h^2 sum_j (A^2)_ij a_j``.
     """
 
     h: float
     kl: int
     order: np.ndarray
     factors: tuple
-    L: tuple
+    L_indptr: np.ndarray
+    L_indices: np.ndarray
+    L_data: np.ndarray
     F: np.ndarray
     B: np.ndarray
-    W: tuple
+    unorder: np.ndarray
 
     @classmethod
     def build(cls, rows, cols, M, C, K, F, B, h: float) -> FactoredSteps:
@@ -181,45 +217,83 @@ class FactoredSteps:
         ab[:, flat] = Jv.reshape(S, -1)
         lb = [(i, j) for i in range(3) for j in range(2)]
         LR, LC = _block_entries(rows, cols, N, lb)
+        LR = new[LR]                                      # rows in the banded order
         lorder = np.lexsort((LC, LR))
-        lptr = np.concatenate([[0], np.cumsum(np.bincount(LR, minlength=n))])
         Lv = np.empty((S, 6, nnz))
         for b, (i, j) in enumerate(lb):
             Lv[:, b] = C[:, i] + h * RADAU_C[i] * K[:, i] if j == 0 else K[:, i]
-        factors, Ls = [], []
+        lptr = np.concatenate([[0], np.cumsum(np.bincount(LR, minlength=n))]).astype(np.int32)
+        factors = []
         for k in range(S):
             lu, piv, info = dgbtrf(ab[k].reshape(3 * kl + 1, n), kl, kl)
             if info != 0:
                 raise NumericalError(f"Radau stage matrix singular at step {k}")
             factors.append((lu, piv))
-            Lk = scipy.sparse.csr_matrix((Lv[k].ravel()[lorder], LC[lorder], lptr), shape=(n, 2 * N))
-            Ls.append(Lk[order])                          # rows in the banded order
-        # stage states from a (banded order): x_i = E_i x + W_i a
-        W = []
-        eye = scipy.sparse.identity(N, format="csr")
+        return cls(h, kl, order, tuple(factors), lptr, LC[lorder].astype(np.int32),
+                   np.ascontiguousarray(Lv.reshape(S, -1)[:, lorder]), F.reshape(S, -1)[:, order],
+                   B.reshape(S, n, -1)[:, order], new)
+
+    def feedback(self, Fx: np.ndarray, v2: np.ndarray) -> StateFeedback:
+        """The Woodbury terms of the state feedback ``v = Fx[k] x(t) + v2[k]`` over step k
+        (gains ``Fx`` (S, n_a, 2N) held, feedback continuous: :class:`StateFeedback`)."""
+        from scipy.linalg.lapack import dgbtrs
+
+        S, na, n2 = Fx.shape
+        N = n2 // 2
+        n = 3 * N
+        Fp, Fq = Fx[:, :, :N], Fx[:, :, N:]
+        Bs = self.B[:, self.unorder].reshape(S, 3, N, na)                  # stage-major rows
+        U = np.zeros((S, 3, N, 3, na))
+        E = np.empty((S, 3, na, n2))
+        G = np.empty((S, 3, na, 3, N))
         for i in range(3):
-            Wi = scipy.sparse.bmat([[h * RADAU_A[i, j] * eye for j in range(3)],
-                                    [h * h * _A2[i, j] * eye for j in range(3)]], format="csc")
-            W.append(Wi[:, order].tocsr())
-        return cls(h, kl, order, tuple(factors), tuple(Ls), F.reshape(S, -1)[:, order],
-                   B.reshape(S, n, -1)[:, order], tuple(W))
+            U[:, i, :, i, :] = Bs[:, i]
+            E[:, i, :, :N] = Fp + self.h * RADAU_C[i] * Fq
+            E[:, i, :, N:] = Fq
+            for j in range(3):
+                G[:, i, :, j, :] = self.h * RADAU_A[i, j] * Fp + self.h * self.h * _A2[i, j] * Fq
+        U = U.reshape(S, n, 3 * na)[:, self.order]                          # rows in the banded order
+        G = G.reshape(S, 3 * na, n)[:, :, self.order]                       # acting on banded a
+        Z = np.empty_like(U)
+        for k in range(S):
+            lu, piv = self.factors[k]
+            Z[k], info = dgbtrs(lu, self.kl, self.kl, U[k], piv)
+            if info != 0:
+                raise NumericalError(f"Radau stage solve failed at step {k}")
+        cap = np.linalg.inv(np.eye(3 * na) - G @ Z)
+        return StateFeedback(U, E.reshape(S, 3 * na, n2), np.tile(v2, (1, 3)), G, Z @ cap)
 
     def advance(self, k: int, x: np.ndarray, v: np.ndarray | None = None,
-                homogeneous: bool = False, stages: bool = True):
-        """One step from ``x = {q', q}``: ``(x_{k+1}, stage states (2, 2N) or None)``."""
+                homogeneous: bool = False, stages: bool = True, feedback: StateFeedback | None = None,
+                load: np.ndarray | None = None):
+        """One step from ``x = {q', q}``: ``(x_{k+1}, stage states (2, 2N) or None)``.
+
+        `v` is an input held over the step; `feedback` closes the loop over the step instead
+        (``v(t) = Fx[k] x(t) + v2[k]`` at every stage); `load` (3N, stage-major) is an extra
+        force at the three stages."""
         N = x.shape[0] // 2
-        r = -(self.L[k] @ x)
+        r = np.zeros(3 * N)
+        _csr_matvec(3 * N, 2 * N, self.L_indptr, self.L_indices, self.L_data[k], x, r)   # r = L_k x
+        np.negative(r, out=r)
         if not homogeneous:
             r += self.F[k]
+        if load is not None:
+            r += load[self.order]
         if v is not None:
             r += self.B[k] @ v
+        if feedback is not None:
+            u = feedback.E[k] @ x
+            if not homogeneous:
+                u += feedback.v2[k]
+            r += feedback.U[k] @ u
         lu, piv = self.factors[k]
         a, _ = _dgbtrs(lu, self.kl, self.kl, r, piv)
-        p = x[:N]
-        out = []
-        for i in (range(3) if stages else (2,)):
-            xi = self.W[i] @ a
-            xi[:N] += p
-            xi[N:] += x[N:] + self.h * RADAU_C[i] * p
-            out.append(xi)
-        return out[-1], (np.stack(out[:2]) if stages else None)
+        if feedback is not None:
+            a += feedback.ZC[k] @ (feedback.G[k] @ a)
+        a = a[self.unorder].reshape(3, N)
+        p, q = x[:N], x[N:]
+        i = slice(None) if stages else slice(2, 3)
+        P = p + self.h * (RADAU_A[i] @ a)
+        Q = (q + self.h * RADAU_C[i, None] * p) + (self.h * self.h) * (_A2[i] @ a)
+        out = np.concatenate([P, Q], axis=1)              # (stages, 2N)
+        return out[-1], (out[:2] if stages else None)

@@ -35,14 +35,18 @@ from native_model.assembly import (
     build_structure,
     rotation,
 )
+from native_model.collocation import RADAU_C
 from native_model.errors import InputError, NumericalError
 from native_model.simulation import (
+    OUTPUT_RESOLUTION_DEG,
     CyclePropagators,
+    FactoredCycle,
     Response,
     SteadyState,
     march,
     monodromy,
     precompute,
+    steady_state,
     without_control,
 )
 
@@ -276,6 +280,142 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
         p = corr.applied(prop, resp.q, new)
     raise NumericalError(f"dynamic geometric stiffness: the strains still change by {change:.1e} "
                          f"(> {tol:g}) after {FIXED_POINT_MAX} fixed-point iterations")
+
+
+def _stage_displacements(prop: FactoredCycle, y0: np.ndarray) -> np.ndarray:
+    """Displacements (3 S, N) at the three stages of every step of one cycle from `y0`."""
+    N = prop.n_dof
+    out = np.empty((prop.subintervals, 3, N))
+    x = y0
+    for k in range(prop.subintervals):
+        x_next, st = prop.steps.advance(k, x)
+        out[k, 0], out[k, 1], out[k, 2] = st[0][N:], st[1][N:], x_next[N:]
+        x = x_next
+    return out.reshape(-1, N)
+
+
+def dynamic_steady_cycle(model: LinkageModel, steps: int, tol: float = FIXED_POINT_TOL) -> DynamicSolution:
+    """Uncontrolled steady cycle of the dynamic model by Radau IIA collocation, `steps` per cycle.
+
+    The fixed point of :func:`dynamic_steady_state` on the Radau scheme: the element strains
+    are tabulated at the stage angles of every step (the angles at which the collocation
+    evaluates its matrices), so at the fixed point each stage equation carries the geometric
+    stiffness of its own stage state, i.e. this is the collocation solution of the dynamic
+    model itself (order 5, no held force). Each iteration rebuilds the banded step factors
+    with the previous iterate's strains (cheap: O(N) per step) and solves the periodic state
+    by Newton-Krylov shooting; it starts from the quasi-static strains and stops when the
+    strains change by less than `tol` of their peak.
+
+    Raises
+    ------
+    NumericalError
+        If the strains change by more than `tol` after :data:`FIXED_POINT_MAX` iterations,
+        or the loop is unstable.
+    """
+    base = _base(model)
+    w = base.cfg.operation.crank_speed
+    n = int(steps)
+    ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
+    table = [StrainTable(ang, quasi_static_strains(base, ang, w))]
+    current = with_strains(base, lambda motion: table[0](motion))
+    for it in range(1, FIXED_POINT_MAX + 1):
+        prop = precompute(current, n)
+        if not isinstance(prop, FactoredCycle):
+            raise InputError("the Radau dynamic steady cycle needs sparse damping (none or stiffness), "
+                             f"got {base.cfg.model.damping!r}", "model.damping")
+        ss = steady_state(prop)
+        new = element_strains(base, _stage_displacements(prop, ss.y0), ang)
+        change = _relative_change(new, table[0].strains)
+        table[0] = StrainTable(ang, new)
+        if change < tol:
+            return DynamicSolution(prop, ss, table[0], [it], [change])
+    raise NumericalError(f"dynamic geometric stiffness: the strains still change by {change:.1e} "
+                         f"(> {tol:g}) after {FIXED_POINT_MAX} fixed-point iterations")
+
+
+@dataclass(frozen=True)
+class QuasiStaticSteps:
+    """Factored Radau steps of the quasi-static model, the start of :func:`dynamic_transient`.
+
+    ``base``: the model without geometric stiffness; ``angles`` (3 S): the stage angles of
+    one cycle; ``strains`` (3 S, n_e): the quasi-static strains there (interpolated from
+    every degree: they only start the fixed point, whose limit does not depend on them);
+    ``propagators``: the steps with those strains (closed loop if built with gains).
+    """
+
+    base: LinkageModel
+    angles: np.ndarray
+    strains: np.ndarray
+    propagators: FactoredCycle
+
+    @classmethod
+    def of(cls, model: LinkageModel, steps: int, gains: tuple | None = None,
+           resolution_deg: float = OUTPUT_RESOLUTION_DEG) -> QuasiStaticSteps:
+        """The steps of `model`'s quasi-static linearisation, `steps` per cycle (``gains``
+        and the output resolution as in :func:`native_model.simulation.precompute`)."""
+        base = _base(model)
+        n = int(steps)
+        ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
+        deg = np.arange(360) * 2 * np.pi / 360
+        table = StrainTable(deg, quasi_static_strains(base, deg, base.cfg.operation.crank_speed))
+        eps = table(_Angles(ang))
+        prop = precompute(with_strains(base, StrainTable(ang, eps)), n, resolution_deg=resolution_deg,
+                          **({"control": True, "gains": gains} if gains is not None else {}))
+        if not isinstance(prop, FactoredCycle):
+            raise InputError("the Radau dynamic transient needs sparse damping (none or stiffness), "
+                             f"got {base.cfg.model.damping!r}", "model.damping")
+        return cls(base, ang, eps, prop)
+
+    def without_control(self) -> QuasiStaticSteps:
+        """The same steps, open loop."""
+        return replace(self, propagators=without_control(self.propagators))
+
+
+def dynamic_transient(qs: QuasiStaticSteps, cycles: int, limit: float | None = None,
+                      tol: float = FIXED_POINT_TOL) -> DynamicSolution:
+    """March `cycles` cycles from the zero elastic state with the geometric stiffness of the
+    response's own strains, by Radau collocation (factored steps, :class:`QuasiStaticSteps`).
+
+    The steps are those of the quasi-static model, built once; the rest of the geometric
+    stiffness, ``-(K_G(eps) - K_G(eps_qs)) q``, enters as a force at the collocation stages,
+    from the previous iterate's stage displacements and strains. Each cycle is marched from
+    its start state until its stage strains change by less than `tol` of their peak (the
+    first pass of a cycle uses the previous cycle's forces, the first cycle none); at that
+    fixed point each stage equation has the geometric stiffness of its own state: the
+    collocation solution of the dynamic model, with no held force (:func:`dynamic_march`
+    does the same on the paper scheme's maps). Closed loop if `qs` was built with gains
+    (saturating at `limit`).
+
+    Raises
+    ------
+    NumericalError
+        If a cycle's strains still change by more than `tol` after :data:`FIXED_POINT_MAX`
+        iterations.
+    """
+    if cycles < 1:
+        raise InputError(f"expected a positive integer, got {cycles}", "cycles")
+    base, ang, eps_qs, prop = qs.base, qs.angles, qs.strains, qs.propagators
+    n, N = prop.subintervals, base.n_dof
+    y0, loads, strains, parts, tables, its, changes = None, None, eps_qs, [], [], [], []
+    for _ in range(cycles):
+        for it in range(1, FIXED_POINT_MAX + 1):
+            r = march(prop, 1, limit, y0=y0, loads=loads, stages=True)
+            Q = r.stage_q.reshape(-1, N)
+            new = element_strains(base, Q, ang)
+            change = _relative_change(new, strains)
+            strains = new
+            loads = -geometric_force(base, Q, ang, new - eps_qs).reshape(n, 3 * N)
+            if change < tol:
+                break
+        else:
+            raise NumericalError(f"dynamic geometric stiffness: a transient cycle's strains still change "
+                                 f"by {change:.1e} (> {tol:g}) after {FIXED_POINT_MAX} iterations")
+        parts.append(r)
+        tables.append(StrainTable(ang, new, periodic=False))
+        its.append(it)
+        changes.append(change)
+        y0 = np.concatenate([r.dq[-1], r.q[-1]])
+    return DynamicSolution(prop, _joined(parts, prop.dt * n), tables, its, changes)
 
 
 def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: float | None = None,

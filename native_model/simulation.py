@@ -47,7 +47,7 @@ from native_model.assembly import (
     point_displacement,
     stiffness_damping_coefficient,
 )
-from native_model.collocation import RADAU_C, FactoredSteps, lagrange_weights, radau_maps
+from native_model.collocation import RADAU_C, FactoredSteps, StateFeedback, lagrange_weights, radau_maps
 from native_model.control import ModalController, check_target_damping
 from native_model.control import design as design_controller
 from native_model.errors import InputError, NumericalError
@@ -198,9 +198,16 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     w = cfg.operation.crank_speed if crank_speed is None else float(crank_speed)
     if not w > 0:
         raise InputError(f"expected a positive crank speed, got {crank_speed}", "crank_speed")
-    if (path == "full" and scheme == "radau" and not control and not explicit_maps
+    if (path == "full" and scheme == "radau" and (not control or gains is not None) and not explicit_maps
             and cfg.model.damping != "modal"):
-        return _factored_cycle(model, S * m, resolution_deg, w)
+        prop = _factored_cycle(model, S * m, resolution_deg, w)
+        if not control:
+            return prop
+        Fy, v2 = np.repeat(np.asarray(gains[0], float), m, axis=0), np.repeat(np.asarray(gains[1], float), m, axis=0)
+        if Fy.shape != (S * m, prop.n_inputs, 2 * model.n_dof) or v2.shape != (S * m, prop.n_inputs):
+            raise InputError(f"gains must be (S, n_a, 2N) and (S, n_a) with S = {S}, got {Fy.shape[1:]} "
+                             f"and {v2.shape[1:]} per step", "gains")
+        return replace(prop, feedback=prop.steps.feedback(Fy, v2), Fy=Fy, v2=v2, steps_per_subinterval=m)
     dt = 2 * np.pi / w / S
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
@@ -265,11 +272,13 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
 
 @dataclass(frozen=True)
 class FactoredCycle:
-    """Open-loop Radau steps of one cycle as banded LU factors (no dense step maps).
+    """Radau steps of one cycle as banded LU factors (no dense step maps).
 
-    The propagator of the uncontrolled full path with sparse (``none`` or ``stiffness``)
-    damping: a step costs one banded solve, so a cycle costs O(N). Sampling as in
-    :class:`CyclePropagators` (``sample_step``, ``sample_weights``).
+    The propagator of the full path with sparse (``none`` or ``stiffness``) damping, open
+    loop or closed by given gains (``feedback``: the held-gain law ``v = Fy[k] x + v2[k]``
+    in Woodbury form, :class:`~native_model.collocation.StateFeedback`; saturation as for
+    :class:`CyclePropagators`): a step costs one banded solve, so a cycle costs O(N).
+    Sampling as in :class:`CyclePropagators` (``sample_step``, ``sample_weights``).
     """
 
     subintervals: int
@@ -285,6 +294,9 @@ class FactoredCycle:
     modes: None = None
     controller: None = None
     Phi_cl: None = None
+    feedback: StateFeedback | None = None
+    Fy: np.ndarray | None = None
+    v2: np.ndarray | None = None
 
     @property
     def samples_per_cycle(self) -> int:
@@ -365,7 +377,8 @@ class Response:
     ``time`` (n,), ``crank_angle`` (n,), ``q`` (n, N), ``dq`` (n, N), ``voltages`` (n, n_a)
     applied at each sample (held or feedback value at that instant), ``saturated`` (n,) bool,
     true where the step holding the sample was propagated saturated. The last sample is the
-    end of the last cycle."""
+    end of the last cycle. ``stage_q`` (cycles x steps, 3, N): the displacements at the three
+    collocation stages of every step, when asked for (``march(stages=True)``)."""
 
     time: np.ndarray
     crank_angle: np.ndarray
@@ -373,6 +386,7 @@ class Response:
     dq: np.ndarray
     voltages: np.ndarray
     saturated: np.ndarray
+    stage_q: np.ndarray | None = None
 
 
 def _map_step(prop: CyclePropagators, limit: float | None, dense: bool):
@@ -409,17 +423,50 @@ def _map_step(prop: CyclePropagators, limit: float | None, dense: bool):
     return step
 
 
+def _factored_step(prop: FactoredCycle, limit: float | None, loads: np.ndarray | None = None):
+    """``step(k, y)`` of :func:`_map_step` for the factored steps (open or closed loop), with
+    extra stage forces ``loads[k]`` (3N) if given."""
+    fb, steps = prop.feedback, prop.steps
+    if fb is None:
+        zero = np.zeros(prop.n_inputs)
+
+        def open_step(k, y):
+            y_new, st = steps.advance(k, y, load=None if loads is None else loads[k])
+            return y_new, st, zero, False
+        return open_step
+    m = prop.steps_per_subinterval
+    hold = {"v": None}
+
+    def step(k, y):
+        v = prop.Fy[k] @ y + prop.v2[k]
+        if k % m == 0:
+            hold["v"] = (np.clip(v, -limit, limit)
+                         if limit is not None and np.max(np.abs(v)) > limit else None)
+        load = None if loads is None else loads[k]
+        if hold["v"] is not None:
+            y_new, st = steps.advance(k, y, v=hold["v"], load=load)
+            return y_new, st, hold["v"], True
+        y_new, st = steps.advance(k, y, feedback=fb, load=load)
+        return y_new, st, v, False
+    return step
+
+
 def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | None = None,
-          y0: np.ndarray | None = None, progress=None) -> Response:
+          y0: np.ndarray | None = None, progress=None, loads: np.ndarray | None = None,
+          stages: bool = False) -> Response:
     """March `cycles` crank cycles from state `y0` (default zero elastic state at angle 0).
 
     `y0` is the physical state ``{q', q}`` (both paths); the modal path projects it onto
-    the retained modes of subinterval 0.
+    the retained modes of subinterval 0. Factored steps only: `loads` (S, 3N) are extra
+    forces at the stages of each step of a cycle (stage-major), repeated every cycle;
+    `stages` records the stage displacements (``Response.stage_q``).
     """
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = prop.subintervals
     factored = isinstance(prop, FactoredCycle)
+    if (loads is not None or stages) and not factored:
+        raise InputError("stage loads and stage outputs need the factored Radau steps", "loads")
     modal = prop.path == "modal"
     N = prop.n_dof if factored else prop.out_q.shape[1]
     na = prop.n_inputs if factored else prop.GD.shape[-1]
@@ -433,12 +480,8 @@ def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | No
     else:
         y = np.asarray(y0, float).copy()
     dense = prop.sample_step is not None
-    if factored:
-        def step(k, y):
-            y_new, st = prop.steps.advance(k, y)
-            return y_new, st, np.zeros(na), False
-    else:
-        step = _map_step(prop, limit, dense)
+    step = _factored_step(prop, limit, loads) if factored else _map_step(prop, limit, dense)
+    stage_q = np.empty((cycles * S, 3, N)) if stages else None
     per = prop.samples_per_cycle
     if dense:  # samples of each step: first sample index within the cycle, count
         first = np.searchsorted(prop.sample_step, np.arange(S))
@@ -447,13 +490,15 @@ def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | No
     qs, dqs = np.empty((total + 1, N)), np.empty((total + 1, N))
     vs = np.zeros((total + 1, na))
     sat = np.zeros(total + 1, bool)
-    controlled = getattr(prop, "Phi_cl", None) is not None
+    controlled = getattr(prop, "Phi_cl", None) is not None or getattr(prop, "feedback", None) is not None
     for c in range(cycles):
         for k in range(S):
             i = c * S + k
             if modal and i > 0:
                 y = prop.project[k] @ y
             y_new, st, v, held = step(k, y)
+            if stages:
+                stage_q[i] = st[0][N:], st[1][N:], y_new[N:]
             if not dense:
                 qs[i] = (prop.out_q[k] @ y).real
                 dqs[i] = (prop.out_dq[k] @ y).real
@@ -483,7 +528,7 @@ def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | No
     T = prop.dt * S
     t = np.arange(total + 1) * T / per
     ang = np.arange(total + 1) * 2 * np.pi / per
-    return Response(t, ang, qs, dqs, vs, sat)
+    return Response(t, ang, qs, dqs, vs, sat, stage_q)
 
 
 @dataclass(frozen=True)
@@ -644,7 +689,7 @@ def _one_cycle_from(prop, y0, controlled):
 def without_control(prop: CyclePropagators | FactoredCycle):
     """The same propagators with the control law removed (the open loop)."""
     if isinstance(prop, FactoredCycle):
-        return prop
+        return replace(prop, feedback=None, Fy=None, v2=None)
     return replace(prop, Phi_cl=None, g_cl=None, Fy=None, v2=None)
 
 

@@ -42,6 +42,17 @@ def positive_float(text: str) -> float:
     return value
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
 def add_mesh_option(parser) -> None:
     """``--mesh`` and the ``--memory-limit`` that caps the problem size it asks for."""
     parser.add_argument("--mesh", default="paper",

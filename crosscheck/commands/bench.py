@@ -1,96 +1,122 @@
-"""``flexlink bench``: timings of the native model against the targets (medians of repeated runs).
+"""``flexlink bench``: timings of the native model against its targets (medians of repeated runs).
 
-Speed is measured here, not in timed tests. Reports:
+Speed is measured here, not in timed tests. Every time is the median of repeated runs in this
+one process, as wall-clock and CPU time (CPU time is the fairer figure on a loaded machine;
+the load average at the start and end is recorded). Reports:
 
 * the uncontrolled steady cycle at the cross-check's mesh (4) and damping (``stiffness``):
   the fewest Radau steps per cycle whose coupler midpoint is within ``--steady-tolerance``
-  (3e-4) of a converged reference (Radau, 8x the steps), its cost (model, steps, periodic
-  solve) against Exudyn's run to steady state (``--exudyn-cycles`` cycles) in the same run,
-  and, before, the paper scheme at S = 1440 with its error;
+  (3e-4 of the peak) of a converged reference (Radau, 8x the steps), its cost (model, steps,
+  periodic solve, output) against Exudyn's run to steady state (``--exudyn-cycles`` cycles,
+  and the cycles Exudyn needs to repeat its cycle to the same 3e-4) in the same run, and,
+  before, the paper scheme at S = 1440 with its error;
+* the cost of the uncontrolled steady state against the DOF (2 ... 32 elements per link) at
+  the same steps per cycle, with the fitted exponent of cost ~ N^p (and a plot with ``--out``);
 * ``run_study`` (what ``flexlink simulate --control both`` computes, without figures) on the
   paper's example, with its time-error estimates;
-* the controller design (complex modes at S mid-angles and the gains) at S = 360;
-* the cost of the uncontrolled steady state against the DOF (2 ... 32 elements per link) at
-  the same steps per cycle, with the fitted exponent of cost ~ N^p.
+* the controller design (complex modes at S mid-angles and the gains) at S = 360.
+
+With ``--out DIR`` the results go to ``DIR/bench.json`` and ``DIR/cost_vs_dof.png``; the
+cross-check report shows them (``flexlink crosscheck --bench DIR/bench.json``).
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
-from crosscheck.commands._common import add_config_option, config_of
-from crosscheck.outputs import print_json
+from crosscheck.commands._common import add_config_option, config_of, positive_int
+from crosscheck.outputs import OutputSet, json_text, print_json, write_atomic
 
 #: The steady-cycle accuracy target of the benchmark (relative to the coupler-midpoint peak).
 STEADY_TOLERANCE = 3e-4
 #: Radau steps per cycle tried, fewest first, for the steady-cycle target.
-STEADY_STEPS = (60, 90, 120, 180, 240, 360)
+STEADY_STEPS = (60, 90, 100, 120, 180, 240, 360)
+#: The targets of the benchmark: ``key -> (goal, how it compares)``.
+TARGETS = {"speedup_vs_exudyn": (30.0, ">="), "fitted_exponent": (1.3, "<="),
+           "simulate_control_both_s": (0.5, "<="), "controller_design_s": (0.2, "<="),
+           "make_run_s": (60.0, "<=")}
 
 
 def add_parser(sub) -> None:
     """Register ``bench``."""
     p = sub.add_parser("bench", help="time the native model against its targets (medians of repeated runs)")
     add_config_option(p)
-    p.add_argument("--repeats", type=int, default=5, help="runs per timing (median reported)")
+    p.add_argument("--repeats", type=positive_int, default=5, help="runs per native timing (median reported)")
+    p.add_argument("--exudyn-repeats", type=positive_int, default=3, help="runs of Exudyn (median reported)")
     p.add_argument("--meshes", nargs="+", default=["2", "4", "8", "16", "32"],
                    help="elements per link of the DOF scaling")
     p.add_argument("--exudyn-cycles", type=int, default=12,
                    help="cycles of Exudyn's run to steady state (0: skip Exudyn)")
-    p.add_argument("--steps-per-cycle", type=int, default=2000, help="Exudyn time steps per cycle")
+    p.add_argument("--steps-per-cycle", type=positive_int, default=2000, help="Exudyn time steps per cycle")
+    p.add_argument("--out", default=None, metavar="DIR", help="write bench.json and cost_vs_dof.png here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 
 
-def median_time(fn, repeats: int) -> float:
-    """Median wall time of `repeats` calls of `fn` (seconds)."""
-    ts = []
+def median_times(fn, repeats: int) -> dict:
+    """Median wall and CPU time (s) of `repeats` calls of `fn`: ``{"wall_s", "cpu_s"}``."""
+    wall, cpu = [], []
     for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return {"wall_s": statistics.median(wall), "cpu_s": statistics.median(cpu)}
 
 
 def _steady_mid(cfg, mesh, steps: int, scheme: str = "radau") -> np.ndarray:
-    """The uncontrolled steady coupler midpoint at 360 angles (model built here: part of the cost)."""
+    """The uncontrolled steady coupler midpoint every degree (model built here: part of the cost)."""
+    from crosscheck.scenarios import coupler_midpoint
     from native_model.assembly import build_model
-    from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
+    from native_model.simulation import precompute, steady_state
 
     model = build_model(cfg, mesh)
     ss = steady_state(precompute(model, steps, scheme=scheme))
     q = ss.response.q[:-1]
     stride = q.shape[0] // 360
-    C = coupler_midpoint_operator(model, np.arange(360) * 2 * np.pi / 360)
-    return np.einsum("nij,nj->ni", C, q[::stride])
+    return coupler_midpoint(model, q[::stride], np.arange(360) * 2 * np.pi / 360)
 
 
-def steady_target(cfg, repeats: int, exudyn_cycles: int, exudyn_steps: int) -> dict:
+def _relative_error(mid: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.max(np.abs(mid - ref)) / np.max(np.abs(ref)))
+
+
+def steady_target(cfg, repeats: int, exudyn_cycles: int, exudyn_steps: int, exudyn_repeats: int = 3) -> dict:
     """The steady-cycle target at mesh 4 (see the module docstring)."""
     from crosscheck.scenarios import stiffness_damped
 
     c = stiffness_damped(cfg)
     ref = _steady_mid(c, 4, 8 * STEADY_STEPS[-1])
-    peak = np.max(np.abs(ref))
-    out = {"mesh": 4, "tolerance": STEADY_TOLERANCE, "reference_steps": 8 * STEADY_STEPS[-1]}
+    out = {"mesh": 4, "rpm": c.operation.crank_speed_rpm, "tolerance": STEADY_TOLERANCE,
+           "reference_steps": 8 * STEADY_STEPS[-1]}
     for n in STEADY_STEPS:
-        err = float(np.max(np.abs(_steady_mid(c, 4, n) - ref)) / peak)
+        err = _relative_error(_steady_mid(c, 4, n), ref)
         if err <= STEADY_TOLERANCE:
             break
-    out.update({"steps": n, "error": err, "seconds": median_time(lambda: _steady_mid(c, 4, n), repeats)})
+    out.update({"steps": n, "error": err, **median_times(lambda: _steady_mid(c, 4, n), repeats)})
     out["paper_scheme_S1440"] = {
-        "error": float(np.max(np.abs(_steady_mid(c, 4, 1440, "paper") - ref)) / peak),
-        "seconds": median_time(lambda: _steady_mid(c, 4, 1440, "paper"), max(1, repeats // 2))}
+        "error": _relative_error(_steady_mid(c, 4, 1440, "paper"), ref),
+        **median_times(lambda: _steady_mid(c, 4, 1440, "paper"), max(1, repeats // 2))}
     if exudyn_cycles > 0:
         import exudyn_model as ex
 
-        t0 = time.perf_counter()
-        ex.simulate(c, cycles=float(exudyn_cycles), steps_per_cycle=exudyn_steps, mesh=4)
-        te = time.perf_counter() - t0
-        out["exudyn"] = {"cycles": exudyn_cycles, "steps_per_cycle": exudyn_steps, "seconds": te}
-        out["speedup_vs_exudyn"] = te / out["seconds"]
+        run = {}
+
+        def exudyn():
+            run["r"] = ex.simulate(c, cycles=float(exudyn_cycles), steps_per_cycle=exudyn_steps, mesh=4,
+                                   steady_tolerance=None)
+        times = median_times(exudyn, exudyn_repeats)
+        r = ex.simulate(c, cycles=float(exudyn_cycles), steps_per_cycle=exudyn_steps, mesh=4,
+                        steady_tolerance=STEADY_TOLERANCE)
+        out["exudyn"] = {"cycles": exudyn_cycles, "steps_per_cycle": exudyn_steps, **times,
+                         "cycles_to_repeat_within_tolerance": int(round(r.cycles)),
+                         "repeats": exudyn_repeats}
+        out["speedup_vs_exudyn"] = {k: times[k] / out[k] for k in ("wall_s", "cpu_s")}
     return out
 
 
@@ -103,33 +129,36 @@ def cost_vs_dof(cfg, meshes, steps: int, repeats: int) -> dict:
     rows = {}
     for m in meshes:
         rows[str(m)] = {"dof": build_model(c, int(m)).n_dof,
-                        "seconds": median_time(lambda: _steady_mid(c, int(m), steps), repeats)}
+                        **median_times(lambda: _steady_mid(c, int(m), steps), repeats)}
     dof = np.array([r["dof"] for r in rows.values()], float)
-    sec = np.array([r["seconds"] for r in rows.values()])
-    return {"steps": steps, "by_mesh": rows,
-            "fitted_exponent": float(np.polyfit(np.log(dof), np.log(sec), 1)[0]) if len(rows) > 1 else None}
+    fit = {}
+    for k in ("cpu_s", "wall_s"):
+        sec = np.array([r[k] for r in rows.values()])
+        fit[k] = float(np.polyfit(np.log(dof), np.log(sec), 1)[0]) if len(rows) > 1 else None
+    return {"steps": steps, "by_mesh": rows, "fitted_exponent": fit["cpu_s"], "fitted_exponent_wall": fit["wall_s"]}
 
 
-def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, exudyn_steps=2000) -> dict:
+def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, exudyn_steps=2000,
+          exudyn_repeats=3) -> dict:
     """The timings (seconds) as a dict."""
     from native_model.assembly import assemble, build_model
     from native_model.control import design
     from native_model.modes import complex_modes
     from native_model.study import run_study
 
-    out = {"repeats": repeats}
-    st = steady_target(cfg, repeats, exudyn_cycles, exudyn_steps)
+    out = {"repeats": repeats, "load_average_start": os.getloadavg()[0]}
+    st = steady_target(cfg, repeats, exudyn_cycles, exudyn_steps, exudyn_repeats)
     out["steady_uncontrolled_mesh4"] = st
     out["steady_cost_vs_dof"] = cost_vs_dof(cfg, meshes, st["steps"], max(1, repeats // 2))
     res = {}
 
     def study():
         res["st"] = run_study(cfg, "both")
-    t = median_time(study, max(1, repeats // 2))
+    t = median_times(study, max(1, repeats // 2))
     out["simulate_control_both"] = {
-        "seconds": t, **{name: {"steps_per_cycle": c.metrics["steps_per_cycle"],
-                                "time_error_estimate": c.metrics["time_error_estimate"]}
-                         for name, c in res["st"].cases.items()}}
+        **t, **{name: {"steps_per_cycle": c.metrics["steps_per_cycle"],
+                       "time_error_estimate": c.metrics["time_error_estimate"]}
+                for name, c in res["st"].cases.items()}}
     model = build_model(cfg)
     S = 360
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
@@ -138,14 +167,65 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
     def controller_design():
         cm = complex_modes(assemble(model, mid, cfg.operation.crank_speed))
         design(cm, ctl.controlled_modes, ctl.target_damping_ratio, ctl.reference_fraction)
-    out["controller_design_S360"] = median_time(controller_design, repeats)
+    out["controller_design_S360"] = median_times(controller_design, repeats)
+    out["load_average_end"] = os.getloadavg()[0]
     return out
+
+
+def target_rows(res: dict, make_run_s: float | None = None) -> list:
+    """``[what, measured, goal, met]`` for each target of `res` (a :func:`bench` result;
+    `make_run_s`: the cross-check's own wall time, when known)."""
+    st = res["steady_uncontrolled_mesh4"]
+    values = {"speedup_vs_exudyn": st.get("speedup_vs_exudyn", {}).get("cpu_s"),
+              "fitted_exponent": res["steady_cost_vs_dof"]["fitted_exponent"],
+              "simulate_control_both_s": res["simulate_control_both"]["cpu_s"],
+              "controller_design_s": res["controller_design_S360"]["cpu_s"],
+              "make_run_s": make_run_s}
+    what = {"speedup_vs_exudyn": f"Exudyn's run to steady state / native steady cycle (mesh 4, "
+                                 f"{st['steps']} Radau steps, error {st['error']:.1e} <= {st['tolerance']:g}), CPU",
+            "fitted_exponent": "cost ~ DOF^p of the steady state, 2-32 elements per link (CPU)",
+            "simulate_control_both_s": "simulate --control both without figures, CPU s",
+            "controller_design_s": "controller design at S = 360, CPU s",
+            "make_run_s": "make run (the cross-check), wall s"}
+    rows = []
+    for k, (goal, op) in TARGETS.items():
+        v = values[k]
+        met = None if v is None else (v >= goal if op == ">=" else v <= goal)
+        rows.append([what[k], v, f"{op} {goal:g}", met])
+    return rows
+
+
+def cost_figure(res: dict, path: Path) -> Path:
+    """Log-log plot of the steady-state cost against the DOF, with the fitted and target slopes."""
+    from crosscheck import figures as figs
+
+    plt = figs.plt
+    d = res["steady_cost_vs_dof"]
+    rows = list(d["by_mesh"].values())
+    dof = np.array([r["dof"] for r in rows], float)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for k, style in (("cpu_s", "k-o"), ("wall_s", "b--x")):
+        ax.loglog(dof, [r[k] for r in rows], style, label=k.replace("_s", " time"))
+    c0 = rows[0]["cpu_s"]
+    ax.loglog(dof, c0 * (dof / dof[0]) ** 1.3, "r:", label="slope 1.3 (target bound)")
+    ax.set_xlabel("DOF")
+    ax.set_ylabel(f"uncontrolled steady state, {d['steps']} Radau steps (s)")
+    ax.set_title(f"fitted exponent {d['fitted_exponent']:.2f} (CPU)", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return figs.save(fig, path)
 
 
 def run(args) -> int:
     """Run ``flexlink bench``; return the exit status."""
     cfg = config_of(args)
-    res = bench(cfg, args.repeats, args.meshes, args.exudyn_cycles, args.steps_per_cycle)
+    if args.out:
+        with OutputSet(args.out) as out:  # the folder is checked and locked before computing
+            res = bench(cfg, args.repeats, args.meshes, args.exudyn_cycles, args.steps_per_cycle, args.exudyn_repeats)
+            write_atomic(out.path / "bench.json", json_text(res))
+            cost_figure(res, out.path / "cost_vs_dof.png")
+    else:
+        res = bench(cfg, args.repeats, args.meshes, args.exudyn_cycles, args.steps_per_cycle, args.exudyn_repeats)
     if args.json:
         print_json(res)
         return 0
@@ -158,4 +238,8 @@ def run(args) -> int:
             else:
                 print(" " * indent + (f"{k}: {v:.4g}" if isinstance(v, float) else f"{k}: {v}"))
     show(res)
+    print("targets:")
+    for what, v, goal, met in target_rows(res):
+        print(f"    {what}: {'not measured' if v is None else f'{v:.3g}'} (goal {goal})"
+              + ("" if met is None else (" met" if met else " NOT met")))
     return 0

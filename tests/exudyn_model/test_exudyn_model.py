@@ -409,3 +409,25 @@ def test_exudyn_model_imports_only_shared_native_modules():
             for n in names:
                 if n.startswith("native_model"):
                     assert n in allowed, f"{path.name} imports {n}"
+
+
+def test_run_to_steady_state_stops_when_the_cycle_repeats(cfg_stiff):
+    """``steady_tolerance`` ends the run at the first cycle whose coupler-midpoint NRMSE change
+    from the previous cycle is within it; that cycle is then within the tolerance of the
+    periodic cycle (here: cycle 10 of a run without the criterion; the transient decays by
+    ~0.03 per cycle at 100 rpm, measured on mesh 4). A tolerance the run cannot reach lets
+    it go to the end."""
+    c = with_overrides(cfg_stiff, operation={"crank_speed_rpm": 100.0})
+    full = em.simulate(c, cycles=10.0, steps_per_cycle=500, mesh=2)
+    tol = 1e-4
+    r = em.simulate(c, cycles=10.0, steps_per_cycle=500, mesh=2, steady_tolerance=tol)
+    n = int(round(r.cycles))
+    assert 3 <= n < 10 and r.time.shape == (500 * n + 1,)
+    assert r.cycle_changes[-1] <= tol < min(r.cycle_changes[:-1])
+    last, ref = r.coupler_mid[-501:-1], full.coupler_mid[-501:-1]
+    assert np.max(np.sqrt(np.mean((last - ref) ** 2, axis=0) / np.mean(ref ** 2, axis=0))) <= tol
+    assert np.array_equal(r.coupler_mid, full.coupler_mid[: r.time.size])   # the same run, cut short
+    never = em.simulate(c, cycles=4.0, steps_per_cycle=500, mesh=2, steady_tolerance=1e-12)
+    assert never.cycles == pytest.approx(4.0) and len(never.cycle_changes) == 3
+    with pytest.raises(InputError):
+        em.simulate(c, cycles=2.0, steps_per_cycle=500, mesh=2, steady_tolerance=0.0)

@@ -1,0 +1,42 @@
+"""The held-gain closed loop on the factored Radau steps (Woodbury form) against the explicit
+step maps of the same scheme."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from native_model.assembly import build_model
+from native_model.parameters import with_overrides
+from native_model.simulation import CyclePropagators, FactoredCycle, march, precompute, without_control
+
+
+@pytest.fixture(scope="module")
+def loop(paper_cfg):
+    cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
+    model = build_model(cfg)
+    ctrl = precompute(model, 360, control=True, path="full").controller
+    return cfg, model, (ctrl.Fx, ctrl.v2)
+
+
+@pytest.mark.parametrize("saturating", [False, True])
+def test_factored_closed_loop_equals_the_explicit_step_maps(loop, saturating):
+    """Same Radau discretisation, two solution paths: banded factors with the feedback as a
+    low-rank (3 n_a) correction vs dense explicit closed-loop maps. Two cycles from the start,
+    2 steps per gain subinterval, with the voltage limit (75 % of the subintervals saturated,
+    held voltage) and without: equal to round-off (measured 1.3e-11 of the peak, voltages
+    6e-10 V)."""
+    cfg, model, gains = loop
+    limit = cfg.control.actuator_limit_V if saturating else None
+    kw = {"control": True, "gains": gains, "steps_per_subinterval": 2}
+    fact = precompute(model, 360, **kw)
+    expl = precompute(model, 360, explicit_maps=True, **kw)
+    assert isinstance(fact, FactoredCycle) and isinstance(expl, CyclePropagators)
+    a, b = march(fact, 2, limit), march(expl, 2, limit)
+    assert np.abs(a.q - b.q).max() <= 1e-9 * np.abs(b.q).max()
+    assert np.abs(a.dq - b.dq).max() <= 1e-9 * np.abs(b.dq).max()
+    assert np.abs(a.voltages - b.voltages).max() <= 1e-6 * np.abs(b.voltages).max()
+    assert np.array_equal(a.saturated, b.saturated) and (a.saturated.mean() > 0.5) == saturating
+    # the open loop of the same propagators is the uncontrolled run
+    u, v = march(without_control(fact), 1), march(precompute(model, 720), 1)
+    assert np.array_equal(u.q, v.q)
