@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from crosscheck import cli
-from crosscheck.scenarios import native_steady_cycle
 from native_model import geometric as gs
 from native_model.errors import InputError
 from native_model.parameters import default_config_path, with_overrides
@@ -41,7 +40,8 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
     the stated tolerance, and its coupler midpoint by < 1e-5 of the peak (the map contracts:
     measured ratio of successive changes ~0.2-0.3). The deliberate defect — the quasi-static
     strains, where the iteration starts — changes by far more than the tolerance. The study's
-    cycle equals the cross-check's dynamic steady cycle to the fixed-point tolerance."""
+    cycle equals the paper scheme's dynamic steady cycle (``dynamic_steady_state``) to the
+    fixed-point tolerance."""
     cfg, st = dynamic_study
     case = st.cases["uncontrolled"]
     fixed = case.metrics["geometric_stiffness_fixed_point"]
@@ -50,7 +50,7 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
 
     model = st.model
     base, ang, qs, prop, corr = gs._quasi_static_start(model, S, {"path": "full", "control": False})
-    ss_q = native_steady_cycle(model, S)[1].response.q
+    ss_q = gs.dynamic_steady_state(model, S).result.response.q
     own = gs.element_strains(base, ss_q, ang)
     again, r = _one_more_iteration(model, (ss_q, own), prop, corr, ang)
     assert gs._relative_change(again, own) < gs.FIXED_POINT_TOL
