@@ -9,10 +9,10 @@ over the non-equivalent mutants:
 * ``killed``: ``killed / (killed + open survivors + no test)``, timeouts left out (undecided);
 * ``detected``: ``(killed + timeout) / (killed + timeout + open survivors + no test)``.
 
-A timeout is mutmut's CPU-time limit (8x the clean tests' time, ``timeout_multiplier``):
-CPU time, not wall time, so the machine's load does not cause it; the mutant changed the
-computation enough to run 8x longer (a convergence loop, a step count), but whether the tests
-would also have failed is not known, hence both rates.
+A timeout is mutmut's CPU-time limit, a multiple (``timeout_multiplier``) of the recorded
+durations of the covering tests; those leave out shared fixtures built earlier in the recording
+session, so a timeout may only mean that the mutant's run rebuilt them: undecided, hence both
+rates (the second an upper bound).
 Survivors that are not listed as equivalent are printed: each needs a test or a reason.
 """
 
