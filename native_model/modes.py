@@ -36,8 +36,10 @@ from native_model.errors import NumericalError
 # A frozen omega^2 below this fraction of the largest is a singular stiffness (a rigid-body or
 # mechanism mode) whatever its sign: eigh's round-off of a zero eigenvalue is ~eps * omega_max^2
 # (measured 3e-16 on the unsupported paper linkage, either sign), and the smallest physical
-# omega^2 of the supported paper mesh is 5e-6 of the largest.
-SINGULAR_RTOL = 1e4 * np.finfo(float).eps
+# omega^2 falls with the mesh as omega_max^2 grows: 3.9e-6 of the largest on the paper mesh,
+# 7e-11 on mesh 32, 1.3e-12 on mesh 32 without rotary inertia (the cross-check's finest,
+# measured). 1e3 eps = 2.2e-13 lies between that and the round-off.
+SINGULAR_RTOL = 1e3 * np.finfo(float).eps
 
 
 @dataclass(frozen=True)

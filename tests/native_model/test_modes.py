@@ -218,3 +218,13 @@ def test_a_singular_frozen_stiffness_is_refused_whatever_the_sign_of_its_round_o
     w2c = (2 * np.pi * frozen_modes(supported, [0.3])[0].frequencies_hz) ** 2
     # round-off of omega^2 ~ eps omega_max^2 = 2.4e-5 on the paper mesh; the shift is 1e-2
     assert np.max(np.abs(w2c - w2 - c)) <= 1e3 * np.finfo(float).eps * w2[-1]
+
+
+def test_the_cross_checks_finest_mesh_is_not_taken_for_singular(paper_cfg):
+    """Mesh 32 without rotary inertia (the cross-check's finest frozen-mode model): its smallest
+    omega^2 is 1.3e-12 of the largest (measured), physical, and must pass the singularity test."""
+    from native_model.parameters import with_overrides
+
+    model = build_model(with_overrides(paper_cfg, model={"rotary_inertia": False}), 32)
+    f = frozen_modes(model, [0.0], 1)[0].frequencies_hz
+    assert 60.0 < f[0] < 90.0
