@@ -24,7 +24,7 @@ Modal matrices (eq. 24-25): ``Lambda = diag(lambda)``, ``Pi = [chi'_r / a_r]^T D
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -102,9 +102,11 @@ class ComplexModes:
 def first_order(sys_: System):
     """``A, B, Q, D, S`` of eq. (20), batched over the crank angles of `sys_`."""
     n, N = sys_.M.shape[:2]
-    Z = np.zeros_like(sys_.M)
-    A = np.block([[Z, sys_.M], [sys_.M, sys_.C]])
-    B = np.block([[-sys_.M, Z], [Z, sys_.K]])
+    A, B = np.zeros((n, 2 * N, 2 * N)), np.zeros((n, 2 * N, 2 * N))
+    A[:, :N, N:] = A[:, N:, :N] = sys_.M
+    A[:, N:, N:] = sys_.C
+    B[:, :N, :N] = -sys_.M
+    B[:, N:, N:] = sys_.K
     Q = np.concatenate([np.zeros((n, N)), sys_.P], axis=1)
     D = -np.concatenate([np.zeros_like(sys_.D_a), sys_.D_a], axis=1)
     S = np.concatenate([np.zeros_like(sys_.D_s), sys_.D_s], axis=2)
@@ -215,11 +217,330 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
         Ys[i][:, 1:2 * npr:2] = np.conj(Yo[:, :npr])
         lams[i], Xs[i], n_pairs[i] = lam, X, npr
     Xl = np.linalg.solve(np.swapaxes(A, 1, 2), Ys)           # chi' = A^-T y (columns)
+    return _with_modal_matrices(sys_, (A, B, Q, D, S), lams, Xs, Xl, n_pairs)
+
+
+def _with_modal_matrices(sys_: System, fo, lam, X, Xl, n_pairs) -> ComplexModes:
+    """:class:`ComplexModes` of the eigenvectors `X`, `Xl` (columns) with ``a``, ``b`` of (21)
+    and the modal matrices of (24)-(25); `fo` is :func:`first_order` of `sys_`."""
+    A, B, Q, D, S = fo
     XlT = np.swapaxes(Xl, 1, 2)
-    a = np.einsum("nrj,njr->nr", XlT @ A, Xs)
-    b = np.einsum("nrj,njr->nr", XlT @ B, Xs)
+    a = np.einsum("nrj,njr->nr", real_times(XlT, A), X)
+    b = np.einsum("nrj,njr->nr", real_times(XlT, B), X)
     W = np.swapaxes(Xl / a[:, None, :], 1, 2)  # rows chi'_r^T / a_r
-    Pi = W @ D
-    w = np.einsum("nrj,nj->nr", W, Q)
-    H = S @ Xs
-    return ComplexModes(sys_.crank_angle, lams, Xs, Xl, a, b, Pi, w, H, A, B, n_pairs)
+    return ComplexModes(sys_.crank_angle, lam, X, Xl, a, b, real_times(W, D), np.einsum("nrj,nj->nr", W, Q),
+                        np.swapaxes(real_times(np.swapaxes(X, 1, 2), np.swapaxes(S, 1, 2)), 1, 2), A, B, n_pairs)
+
+
+def real_times(Z: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """``Z @ G`` for complex `Z` and real `G` in real arithmetic (no complex copy of `G`)."""
+    return (Z.real @ G) + 1j * (Z.imag @ G)
+
+
+#: Angles between two dense anchors of :func:`continued_modes`: each anchor starts a chain of
+#: continuation steps and checks the chain arriving there.
+ANCHOR_EVERY = 30
+#: Two-sided Rayleigh-quotient iterations per angle at most (cubically convergent: from the
+#: previous angle's pair two reach round-off).
+RQI_MAX_ITER = 4
+#: Backward error of a continued pair (:func:`_backward_error`, right and left) at which the
+#: iteration stops: the rounding floor on the paper mesh (median 3e-14 .. 5e-13 by mode, up to
+#: 2.4e-12 for the lowest modes, whose own forces are small against the axial stiffness); two
+#: iterations reach it at the median angle, the 99th percentile needs three.
+RQI_TOL = 3e-12
+#: ... or when an iteration no longer reduces it by this factor (the floor reached).
+RQI_STALL = 0.1
+#: Backward error above which a continued pair is not accepted (the step is lost).
+RQI_ACCEPT = 1e-10
+#: MAC between a continued shape and the previous angle's below which the step is lost (a
+#: mode swap gives MAC ~ 0; the dense tracking keeps > 0.9 at 1-degree spacing).
+TRACK_MAC_MIN = 0.9
+#: Relative distance below which two continued eigenvalues are the same (two modes
+#: converged to one pair).
+DISTINCT_RTOL = 1e-8
+#: Agreement of a chain's arriving pairs with the dense pairs at the next anchor: eigenvalues
+#: (relative) and shapes (1 - MAC). Both are solved to round-off, so these hold with margin.
+JUNCTION_RTOL = 1e-9
+
+
+def _predicted(prev, prev2):
+    """Start of the next continuation step, ``(lam, phi, psi)``: linear extrapolation of the
+    last two angles' pairs (vectors phase-aligned first), or the last one's."""
+    if prev2 is None:
+        return prev
+    out = [2.0 * prev[0] - prev2[0]]
+    for v, v2 in zip(prev[1:], prev2[1:]):
+        ph = np.einsum("...i,...i->...", np.conj(v2), v)
+        out.append(2.0 * v - v2 * (ph / np.abs(ph))[..., None])
+    return tuple(out)
+
+
+def _apply(G, x, left: bool = False):
+    """``G x`` (``x^T G`` with `left`) per entry for real ``G`` (m, N, N) and complex ``x``
+    (m, N), in real arithmetic."""
+    xs = np.stack([x.real, x.imag], axis=2)
+    out = np.swapaxes(G, 1, 2) @ xs if left else G @ xs
+    return out[..., 0] + 1j * out[..., 1]
+
+
+def _backward_error(M, C, K, lam, phi, left: bool = False):
+    """``||Q(lambda) phi|| / (|lambda|^2 ||M phi|| + |lambda| ||C phi|| + ||K phi||)``: the
+    residual on the scale of the mode's own inertia, damping and stiffness forces (a scale of
+    the matrix norms would be the axial modes', 1e5 times a low mode's, and blind to its error)."""
+    Mp, Cp, Kp = (_apply(G, phi, left) for G in (M, C, K))
+    s = lam[:, None]
+    a = np.abs(lam)
+    return np.linalg.norm(s * s * Mp + s * Cp + Kp, axis=-1) / (
+        a**2 * np.linalg.norm(Mp, axis=-1) + a * np.linalg.norm(Cp, axis=-1) + np.linalg.norm(Kp, axis=-1))
+
+
+def _inverse_step(Q, Ma, Ca, sg, v, left: bool):
+    """One shift-invert step ``x = Q^-1 Q' v`` (transposed with `left`), normalised, with the
+    backward error of ``(sigma, x)``: since ``Q x = Q' v / |x|`` exactly, the residual costs no
+    product with ``Q``. Returns ``(x, M x, C x, eta)``."""
+    Qpv = 2.0 * sg[:, None] * _apply(Ma, v, left) + _apply(Ca, v, left)
+    x = np.linalg.solve(np.swapaxes(Q, 1, 2) if left else Q, Qpv[..., None])[..., 0]
+    nx = np.linalg.norm(x, axis=1)
+    x /= nx[:, None]
+    Mx, Cx = _apply(Ma, x, left), _apply(Ca, x, left)
+    Qx = Qpv / nx[:, None]
+    s = sg[:, None]
+    a = np.abs(sg)
+    Kx = Qx - s * s * Mx - s * Cx
+    eta = np.linalg.norm(Qx, axis=1) / (a**2 * np.linalg.norm(Mx, axis=1) + a * np.linalg.norm(Cx, axis=1)
+                                        + np.linalg.norm(Kx, axis=1))
+    return x, Mx, Cx, Qx, eta
+
+
+def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_ITER,
+                                tol: float = RQI_TOL):
+    """Two-sided Rayleigh-quotient iteration on ``Q(lambda) = lambda^2 M + lambda C + K``.
+
+    The right pair of the pencil ``(lambda A + B) chi = 0`` is ``chi = {lambda phi, phi}`` with
+    ``Q(lambda) phi = 0`` and the left one ``chi' = {lambda psi, psi}`` with
+    ``psi^T Q(lambda) = 0``: a shift-invert step on the pencil is one N x N solve with
+    ``Q(sigma)`` (and its transpose for the left vector). The eigenvalue is the root of the
+    Rayleigh functional ``psi^T Q(mu) phi = 0`` nearest the shift. Each entry iterates until
+    the backward error (:func:`_backward_error`, right and left, at the shift of the step) is
+    below `tol` or stops decreasing (:data:`RQI_STALL`).
+
+    Parameters
+    ----------
+    M, C, K : ndarray, shape (m, N, N)
+        The (real) matrices of each of m entries.
+    lam : ndarray, shape (m,)
+        Shifts (complex).
+    phi, psi : ndarray, shape (m, N)
+        Start vectors (right, left displacement parts).
+
+    Returns
+    -------
+    lam, phi, psi : ndarray
+        Eigenvalues and unit vectors.
+    eta : ndarray, shape (m,)
+        Backward error of each pair (the larger of right and left).
+    """
+    lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
+    eta = np.full(lam.shape, np.inf)
+    act = np.arange(lam.shape[0])
+    for _ in range(max_iter):
+        Ma, Ca, sg = M[act], C[act], lam[act]
+        s = sg[:, None, None]
+        Q = s * s * Ma + s * Ca + K[act]
+        x, Mx, Cx, Qx, er = _inverse_step(Q, Ma, Ca, sg, phi[act], left=False)
+        y, _, _, _, el = _inverse_step(Q, Ma, Ca, sg, psi[act], left=True)
+        # Rayleigh functional: the root d of psi^T Q(sigma + d) phi = a d^2 + b d + c nearest 0
+        a = np.einsum("mi,mi->m", y, Mx)
+        b = np.einsum("mi,mi->m", y, 2.0 * sg[:, None] * Mx + Cx)
+        c = np.einsum("mi,mi->m", y, Qx)
+        disc = np.sqrt(b * b - 4.0 * a * c)
+        den = np.where(np.abs(b + disc) >= np.abs(b - disc), b + disc, b - disc)
+        e = np.maximum(er, el)
+        going = (e > tol) & (e < RQI_STALL * eta[act])       # not converged, still converging
+        lam[act], phi[act], psi[act], eta[act] = sg - 2.0 * c / den, x, y, e
+        act = act[going]
+        if act.size == 0:
+            break
+    return lam, phi, psi, eta
+
+
+@dataclass(frozen=True)
+class Continuation:
+    """How :func:`continued_modes` obtained the modes: ``anchors`` (angle indices solved
+    densely), ``anchor_eigenvalues`` (their full spectra, (n_anchors, 2N)), ``fallbacks``
+    (angle indices solved densely because a continuation step was lost), ``restarted``
+    (chains re-run because their start disagreed with the arriving chain), ``dense`` (True
+    when the whole problem went to :func:`complex_modes`)."""
+
+    anchors: np.ndarray
+    anchor_eigenvalues: np.ndarray
+    fallbacks: tuple
+    restarted: tuple
+    dense: bool = False
+
+
+def _take(sys_: System, idx) -> System:
+    """`sys_` at the crank angles `idx` (indices)."""
+    idx = np.asarray(idx)
+    return replace(sys_, **{k: getattr(sys_, k)[idx] for k in
+                            ("crank_angle", "M", "C", "K", "P", "D_a", "D_s", "K_structural")})
+
+
+def _pairs_matching(cm: ComplexModes, i: int, phi_prev: np.ndarray):
+    """The pairs of dense modes `cm` at angle `i` that match the shapes `phi_prev` (r, N) by
+    MAC (optimal assignment over all pairs): ``(lam, phi, psi)`` of the positive members."""
+    N = phi_prev.shape[1]
+    npr = int(cm.n_pairs[i])
+    _, col = linear_sum_assignment(-mac(phi_prev.T, cm.X[i, N:, 0:2 * npr:2]))
+    pos = 2 * col
+    return cm.lam[i, pos], cm.X[i, N:, pos], cm.Xl[i, N:, pos]
+
+
+def _lost(lam, phi, phi_prev, eta) -> np.ndarray:
+    """Per chain (leading axis): is the continuation step lost? Not converged, a shape that
+    is not the previous one's (MAC), or two modes on one eigenvalue."""
+    m = np.abs(np.einsum("...i,...i->...", np.conj(phi_prev), phi)) ** 2  # unit vectors
+    d = np.abs(lam[..., :, None] - lam[..., None, :])
+    r = lam.shape[-1]
+    d[..., np.arange(r), np.arange(r)] = np.inf
+    close = np.any(d < DISTINCT_RTOL * np.abs(lam)[..., :, None], axis=(-2, -1))
+    return np.any(~(eta <= RQI_ACCEPT) | (m < TRACK_MAC_MIN), axis=-1) | close
+
+
+def _dense_tracked(sys_: System, idx, phi0: np.ndarray):
+    """Dense pairs at the angles `idx`, each matched by MAC to the previous angle's from the
+    shapes `phi0` (r, N): ``(lam, phi, psi)`` with a leading axis ``len(idx)``."""
+    cm = complex_modes(_take(sys_, idx), track=False)
+    out, prev = [], phi0
+    for k in range(len(idx)):
+        out.append(_pairs_matching(cm, k, prev))
+        prev = out[-1][1]
+    return tuple(np.stack(x) for x in zip(*out))
+
+
+def _agrees(arriving, lam, phi) -> np.ndarray | None:
+    """The permutation putting the pairs ``(lam, phi)`` in the order of the `arriving` ones,
+    or None when they are not the same pairs (:data:`JUNCTION_RTOL`)."""
+    m = mac(arriving[1].T, phi.T)
+    _, perm = linear_sum_assignment(-m)
+    r = len(perm)
+    ok = (np.all(np.abs(lam[perm] - arriving[0]) <= JUNCTION_RTOL * np.abs(arriving[0]))
+          and np.all(m[np.arange(r), perm] >= 1.0 - JUNCTION_RTOL))
+    return perm if ok else None
+
+
+def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
+    """The first `count` complex mode pairs at every crank angle of `sys_`, by continuation.
+
+    Same modes, order and normalisation as :func:`complex_modes` (tracked), but only the
+    retained pairs (``2 count`` columns) and without the full eigen-decomposition at every
+    angle: dense at the anchors (every `anchor_every`-th angle, and the last), and from each
+    anchor a chain of continuation steps to the next (the chains batched), each step a
+    two-sided Rayleigh-quotient iteration (:func:`rayleigh_quotient_iteration`) from the
+    previous angle's pairs, extrapolated.
+
+    Checks: a step that does not converge (:data:`RQI_ACCEPT`), whose shapes are not the
+    previous angle's (MAC below :data:`TRACK_MAC_MIN`) or that puts two modes on one eigenvalue
+    is redone densely (matched by MAC). Each chain's pairs arriving at the next anchor must be
+    dense pairs there (the dense check); if not, the chain is redone densely. The next chain's
+    modes are ordered to match; if its start set differs (an arriving mode is not among the
+    anchor's first `count`, e.g. after a crossing with an untracked mode) it is re-run from the
+    matching dense pairs. With an overdamped mode among the first `count` at an anchor the whole
+    problem goes to :func:`complex_modes`.
+
+    Returns
+    -------
+    ComplexModes
+    Continuation
+    """
+    n, N = sys_.M.shape[:2]
+    r = int(count)
+    anchors = np.arange(0, n, max(1, int(anchor_every)))
+    ends = np.append(anchors[1:], n - 1)                  # the check angle of each chain
+    checks = np.append(anchors, n - 1)
+    dense = complex_modes(_take(sys_, checks), track=False)
+    if np.any(dense.n_pairs < r) or r > N:
+        return complex_modes(sys_), Continuation(anchors, dense.lam, (), (), dense=True)
+    M, C, K = sys_.M, sys_.C, sys_.K
+    lam = np.empty((n, r), complex)
+    phi, psi = np.empty((n, r, N), complex), np.empty((n, r, N), complex)
+    lam[anchors] = dense.lam[:-1, 0:2 * r:2]
+    phi[anchors] = np.swapaxes(dense.X[:-1, N:, 0:2 * r:2], 1, 2)
+    psi[anchors] = np.swapaxes(dense.Xl[:-1, N:, 0:2 * r:2], 1, 2)
+    fallbacks, restarted = [], []
+
+    def run(chains):
+        """Continue `chains` from their anchors to their ends; returns the arriving pairs."""
+        cur, prev = (lam[anchors[chains]], phi[anchors[chains]], psi[anchors[chains]]), None
+        length = ends[chains] - anchors[chains]
+        arriving = [np.empty_like(x) for x in cur]
+        for s in range(1, int(length.max()) + 1):
+            idx = np.minimum(anchors[chains] + s, n - 1)
+            p = _predicted(cur, prev)
+            e = np.repeat(idx, r)
+            out = rayleigh_quotient_iteration(M[e], C[e], K[e], p[0].ravel(), p[1].reshape(-1, N),
+                                              p[2].reshape(-1, N))
+            new = [out[0].reshape(-1, r), out[1].reshape(-1, r, N), out[2].reshape(-1, r, N)]
+            lost = _lost(new[0], new[1], cur[1], out[3].reshape(-1, r))
+            for c in np.flatnonzero(lost & (s <= length)):
+                fallbacks.append(int(idx[c]))
+                for k, v in enumerate(_dense_tracked(sys_, [idx[c]], cur[1][c])):
+                    new[k][c] = v[0]
+            prev, cur = cur, tuple(new)
+            inner, last = s < length, s == length
+            lam[idx[inner]], phi[idx[inner]], psi[idx[inner]] = (x[inner] for x in cur)
+            for k in range(3):
+                arriving[k][last] = cur[k][last]
+        return arriving
+
+    every = np.arange(len(anchors))
+    arriving = run(every)
+    for c in every:
+        j = ends[c]
+        arr = tuple(x[c] for x in arriving)
+        if j == anchors[c]:
+            break                                             # the last angle is an anchor
+        if _agrees(arr, *_pairs_matching(dense, c + 1, arr[1])[:2]) is None:
+            # the chain lost its modes: redo it densely, tracked from its anchor
+            restarted.append(int(c))
+            seg = np.arange(anchors[c] + 1, j + 1)
+            got = _dense_tracked(sys_, seg, phi[anchors[c]])
+            lam[seg[:-1]], phi[seg[:-1]], psi[seg[:-1]] = (x[:-1] for x in got)
+            arr = tuple(x[-1] for x in got)
+        if c + 1 == len(anchors):
+            lam[j], phi[j], psi[j] = arr                      # the last angle: its check passed
+            break
+        start = (lam[j], phi[j], psi[j])
+        perm = _agrees(arr, start[0], start[1])
+        if perm is not None:
+            seg = slice(j, ends[c + 1])
+            lam[seg], phi[seg], psi[seg] = lam[seg][:, perm], phi[seg][:, perm], psi[seg][:, perm]
+            for x in arriving:
+                x[c + 1] = x[c + 1][perm]
+        else:                                                 # another set of modes: re-run
+            restarted.append(int(c + 1))
+            lam[j], phi[j], psi[j] = _pairs_matching(dense, c + 1, arr[1])
+            for x, y in zip(arriving, run(np.array([c + 1]))):
+                x[c + 1] = y[0]
+    return _assembled(sys_, lam, phi, psi), Continuation(anchors, dense.lam, tuple(fallbacks), tuple(restarted))
+
+
+def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
+    """:class:`ComplexModes` of the retained pairs ``(lam, phi, psi)`` (n, r[, N]): right
+    vectors ``{lambda phi, phi}`` normalised as the module says, left ``{lambda psi, psi}``
+    scaled to ``a_r = 1``, conjugate partners interleaved."""
+    n, r, N = phi.shape
+    k = np.argmax(np.abs(phi), axis=2)
+    ph = np.take_along_axis(phi, k[..., None], axis=2)
+    phi = phi / (ph / np.abs(ph)) / np.linalg.norm(phi, axis=2, keepdims=True)
+    X = np.concatenate([lam[..., None] * phi, phi], axis=2)
+    Y = np.concatenate([lam[..., None] * psi, psi], axis=2)
+    fo = first_order(sys_)
+    A = fo[0]
+    Y = Y / np.einsum("nrj,njk,nrk->nr", Y, A, X)[..., None]
+    out_lam = np.empty((n, 2 * r), complex)
+    Xs, Xl = np.empty((n, 2 * N, 2 * r), complex), np.empty((n, 2 * N, 2 * r), complex)
+    out_lam[:, 0::2], out_lam[:, 1::2] = lam, np.conj(lam)
+    Xs[:, :, 0::2], Xs[:, :, 1::2] = np.swapaxes(X, 1, 2), np.conj(np.swapaxes(X, 1, 2))
+    Xl[:, :, 0::2], Xl[:, :, 1::2] = np.swapaxes(Y, 1, 2), np.conj(np.swapaxes(Y, 1, 2))
+    return _with_modal_matrices(sys_, fo, out_lam, Xs, Xl, np.full(n, r))

@@ -51,7 +51,7 @@ from native_model.collocation import RADAU_C, FactoredSteps, StateFeedback, lagr
 from native_model.control import ModalController, check_target_damping
 from native_model.control import design as design_controller
 from native_model.errors import InputError, NumericalError
-from native_model.modes import ComplexModes, complex_modes, state_space
+from native_model.modes import ComplexModes, continued_modes, state_space
 
 
 @dataclass(frozen=True)
@@ -215,7 +215,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     # path needs no eigen-decomposition
     cm, ctrl = design if design is not None else (None, None)
     if cm is None and ((control and gains is None) or path == "modal"):
-        cm = complex_modes(sys_mid)
+        cm = continued_modes(sys_mid, nr)[0]
     Ssys, f, Ainv_D = state_space(sys_mid)
     Ainv_Q = f[..., None]
     if gains is not None and (path != "full" or not control):
@@ -694,15 +694,47 @@ def without_control(prop: CyclePropagators | FactoredCycle):
 
 
 def closed_loop_poles(prop: CyclePropagators) -> np.ndarray:
-    """Eigenvalues of the full physical closed loop ``-A^-1 B + A^-1 D F_x`` per subinterval,
-    ordered like the open-loop modes (optimal assignment by eigenvalue distance), (S, 2N)."""
+    """Closed-loop poles of the propagated modes per subinterval, ordered like the open-loop
+    modes, (S, 2 n_r).
+
+    The feedback ``F_x = F W_c`` acts through the controlled modes' left vectors, which are
+    orthogonal to every other mode's right vector (eq. 21): those stay closed-loop eigenvectors
+    with their open-loop eigenvalues, and the closed-loop matrix is block triangular in the
+    modal basis. So the full physical closed loop ``-A^-1 B + A^-1 D F_x`` has the eigenvalues
+    of ``Lambda_c + Pi_c F`` (the controller's) and the open-loop eigenvalues of all other
+    modes; no full eigen-decomposition is needed (the test compares with one).
+    """
     if prop.controller is None:
         raise InputError("closed_loop_poles needs propagators built with control")
-    lam_cl = np.linalg.eigvals(prop.Ssys + prop.Ainv_D @ prop.controller.Fx)
-    out = np.empty_like(lam_cl)
-    for k in range(lam_cl.shape[0]):
-        r, c = linear_sum_assignment(np.abs(prop.modes.lam[k][:, None] - lam_cl[k][None, :]))
-        out[k, r] = lam_cl[k, c]
+    ctrl = prop.controller
+    out = prop.modes.lam.copy()
+    for k in range(out.shape[0]):
+        r, col = linear_sum_assignment(np.abs(ctrl.open_poles[k][:, None] - ctrl.closed_poles[k][None, :]))
+        out[k, r] = ctrl.closed_poles[k, col]
+    return out
+
+
+#: Subintervals between two full open-loop spectra of :func:`min_uncontrolled_damping` (every
+#: 10 degrees at S = 360; the damping ratios vary by < 1e-4 between them on the paper mesh).
+SPECTRUM_EVERY = 10
+
+
+def min_uncontrolled_damping(prop: CyclePropagators, every: int = SPECTRUM_EVERY) -> float:
+    """Smallest damping ratio of any mode but the controlled ones under control.
+
+    By the block-triangular structure (:func:`closed_loop_poles`) those are open-loop
+    eigenvalues: taken from the full open-loop spectrum at every `every`-th subinterval
+    (eigenvalues only), less the controlled modes' (matched by eigenvalue)."""
+    if prop.controller is None:
+        raise InputError("min_uncontrolled_damping needs propagators built with control")
+    idx = np.arange(0, prop.Ssys.shape[0], max(1, int(every)))
+    lam = np.linalg.eigvals(prop.Ssys[idx])
+    ctl = prop.controller.open_poles[idx]
+    out = np.inf
+    for k in range(len(idx)):
+        _, col = linear_sum_assignment(np.abs(ctl[k][:, None] - lam[k][None, :]))
+        rest = np.delete(lam[k], col)
+        out = min(out, float(np.min(-rest.real / np.abs(rest))))
     return out
 
 

@@ -30,6 +30,7 @@ from native_model.simulation import (
     closed_loop_poles,
     coupler_midpoint_operator,
     march,
+    min_uncontrolled_damping,
     precompute,
     steady_state,
     without_control,
@@ -84,7 +85,7 @@ def _control_metrics(cfg: Config, prop: CyclePropagators, resp: Response, ss_v: 
         "closed_loop_controlled_damping_full_system": {
             "min": z_cl[:, : 2 * nc: 2].min(0).tolist(), "max": z_cl[:, : 2 * nc: 2].max(0).tolist()},
         "residual_damping_ratios": {"min": z_res.min(0).tolist(), "max": z_res.max(0).tolist()},
-        "min_damping_any_uncontrolled_mode": float(z_cl[:, 2 * nc:].min()),
+        "min_damping_any_uncontrolled_mode": min_uncontrolled_damping(prop),
         "steady_state_saturates": bool(np.max(np.abs(ss_v)) > limit),
     }
 

@@ -5,7 +5,8 @@ import pytest
 
 from native_model.assembly import assemble, build_model
 from native_model.mesh import bisected_stations, mesh_from_stations
-from native_model.modes import complex_modes, first_order, frozen_modes, mac
+import native_model.modes as modes
+from native_model.modes import complex_modes, continued_modes, first_order, frozen_modes, mac
 
 ANG = np.radians([0.0, 97.0, 211.0])
 
@@ -228,3 +229,112 @@ def test_the_cross_checks_finest_mesh_is_not_taken_for_singular(paper_cfg):
     model = build_model(with_overrides(paper_cfg, model={"rotary_inertia": False}), 32)
     f = frozen_modes(model, [0.0], 1)[0].frequencies_hz
     assert 60.0 < f[0] < 90.0
+
+
+# --- retained modes by continuation (continued_modes) ---
+
+S_CONT = 360
+R = 5          # retained pairs of the paper's example
+
+
+@pytest.fixture(scope="module")
+def paper_system(paper_cfg):
+    model = build_model(paper_cfg)
+    mid = (np.arange(S_CONT) + 0.5) * 2 * np.pi / S_CONT
+    sys_ = assemble(model, mid, paper_cfg.operation.crank_speed)
+    return sys_, complex_modes(sys_)
+
+
+def _difference(cm, dense):
+    """Largest differences to the dense tracked modes: eigenvalues (relative), right and left
+    vectors and the modal input matrix (relative to each column's / the array's largest entry)."""
+    c = slice(0, 2 * R)
+
+    def rel(a, b):
+        return float(np.max(np.abs(a - b) / np.max(np.abs(b), axis=1, keepdims=True)))
+    return {"lam": float(np.max(np.abs(cm.lam[:, c] - dense.lam[:, c]) / np.abs(dense.lam[:, c]))),
+            "X": rel(cm.X[:, :, c], dense.X[:, :, c]), "Xl": rel(cm.Xl[:, :, c], dense.Xl[:, :, c]),
+            "Pi": float(np.max(np.abs(cm.Pi[:, c] - dense.Pi[:, c])) / np.max(np.abs(dense.Pi[:, c])))}
+
+
+#: Continuation against the dense tracked modes. Eigenvalues: the dense solver's own error on
+#: this unbalanced pencil is ~1e-11 relative (40-digit check in test_modes; measured 1.4e-11
+#: here), so 1e-10. Vectors: near-degenerate modes 4 and 5 (gap 0.2 %) make the dense vectors
+#: accurate to only 3e-7 (against 40-digit arithmetic, where the continued ones are at 2e-8);
+#: measured difference 3.4e-7, so 2e-6.
+LAM_TOL, VEC_TOL = 1e-10, 2e-6
+
+
+def test_continuation_equals_the_dense_tracked_modes(paper_system):
+    sys_, dense = paper_system
+    cm, rep = continued_modes(sys_, R)
+    assert cm.lam.shape == (S_CONT, 2 * R) and not rep.dense
+    assert rep.fallbacks == () and rep.restarted == ()       # the nominal case needs no rescue
+    d = _difference(cm, dense)
+    assert d["lam"] <= LAM_TOL and max(d["X"], d["Xl"], d["Pi"]) <= VEC_TOL, d
+
+
+def test_continued_pairs_are_eigenpairs_and_bi_orthogonal(paper_system):
+    """Backward error of every continued pair as test_modes asks of the dense ones, and
+    bi-orthogonality (21) among the retained pairs on the conditioning scale."""
+    sys_, _ = paper_system
+    cm, _ = continued_modes(sys_, R)
+    for i in range(0, S_CONT, 7):
+        lam, X = cm.lam[i], cm.X[i]
+        res = np.linalg.norm(cm.A[i] @ X * lam + cm.B[i] @ X, axis=0)
+        scale = (np.abs(lam) * np.linalg.norm(cm.A[i], 2) + np.linalg.norm(cm.B[i], 2)) * np.linalg.norm(X, axis=0)
+        assert np.all(res <= 1e-13 * scale)
+        assert _biorthogonality_error(cm, i) <= BIORTH_TOL
+        np.testing.assert_allclose(cm.a[i], 1.0, rtol=0, atol=1e-13)
+
+
+def _wrong_shift_once(monkeypatch, step=5):
+    """Make one continuation step of chain 0 start mode 1 at mode 3's eigenvalue (a wrong
+    shift: the iteration then converges to mode 3)."""
+    calls = {"n": 0}
+    original = modes._predicted
+
+    def predicted(prev, prev2):
+        p = original(prev, prev2)
+        calls["n"] += 1
+        if calls["n"] == step:
+            lam = p[0].copy()
+            lam[0, 0] = lam[0, 2]
+            p = (lam,) + tuple(p[1:])
+        return p
+    monkeypatch.setattr(modes, "_predicted", predicted)
+
+
+def test_a_wrong_shift_is_caught_by_the_step_check(paper_system, monkeypatch):
+    """The lost step (mode 1's slot on mode 3: MAC ~ 0, two slots on one eigenvalue) is
+    redone densely; the result is still the dense one."""
+    sys_, dense = paper_system
+    _wrong_shift_once(monkeypatch)
+    cm, rep = continued_modes(sys_, R)
+    assert rep.fallbacks == (5,)
+    d = _difference(cm, dense)
+    assert d["lam"] <= LAM_TOL and d["X"] <= VEC_TOL
+
+
+def test_a_wrong_shift_past_the_step_check_is_caught_at_the_next_anchor(paper_system, monkeypatch):
+    """With the step check off the chain carries mode 3 twice to the next anchor, whose dense
+    pairs then disagree: the next chain is re-run from the matching dense pairs and the lost
+    angles of the faulty chain are redone, so the result is still the dense one."""
+    sys_, dense = paper_system
+    _wrong_shift_once(monkeypatch)
+    monkeypatch.setattr(modes, "_lost", lambda lam, phi, prev, eta: np.zeros(lam.shape[0], bool))
+    cm, rep = continued_modes(sys_, R)
+    assert 0 in rep.restarted
+    d = _difference(cm, dense)
+    assert d["lam"] <= LAM_TOL and d["X"] <= VEC_TOL
+
+
+def test_without_both_checks_the_wrong_shift_corrupts_the_modes(paper_system, monkeypatch):
+    """The comparison with the dense modes can fail: with no step check and a junction that
+    accepts anything, mode 1 is lost from angle 5 on."""
+    sys_, dense = paper_system
+    _wrong_shift_once(monkeypatch)
+    monkeypatch.setattr(modes, "_lost", lambda lam, phi, prev, eta: np.zeros(lam.shape[0], bool))
+    monkeypatch.setattr(modes, "JUNCTION_RTOL", np.inf)
+    cm, _ = continued_modes(sys_, R)
+    assert _difference(cm, dense)["lam"] > 1e-2
