@@ -263,6 +263,11 @@ DISTINCT_RTOL = 1e-8
 JUNCTION_RTOL = 1e-9
 
 
+#: Continuation pays for up to ``N / CONTINUE_FRACTION`` retained pairs; beyond, the dense
+#: eigen-decomposition (which returns all pairs at once) is cheaper and is used.
+CONTINUE_FRACTION = 4
+
+
 def _predicted(prev, prev2):
     """Start of the next continuation step, ``(lam, phi, psi)``: linear extrapolation of the
     last two angles' pairs (vectors phase-aligned first), or the last one's."""
@@ -320,9 +325,10 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     ``Q(lambda) phi = 0`` and the left one ``chi' = {lambda psi, psi}`` with
     ``psi^T Q(lambda) = 0``: a shift-invert step on the pencil is one N x N solve with
     ``Q(sigma)`` (and its transpose for the left vector). The eigenvalue is the root of the
-    Rayleigh functional ``psi^T Q(mu) phi = 0`` nearest the shift. Each entry iterates until
-    the backward error (:func:`_backward_error`, right and left, at the shift of the step) is
-    below `tol` or stops decreasing (:data:`RQI_STALL`).
+    Rayleigh functional ``psi^T Q(mu) phi = 0`` nearest the shift. The first iteration updates
+    only the right vector (the start's left vector, already close, serves the functional).
+    Each entry iterates until the backward error (:func:`_backward_error`, right and left, at
+    the shift of the step) is below `tol` or stops decreasing (:data:`RQI_STALL`).
 
     Parameters
     ----------
@@ -343,12 +349,15 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
     eta = np.full(lam.shape, np.inf)
     act = np.arange(lam.shape[0])
-    for _ in range(max_iter):
+    for it in range(max_iter):
         Ma, Ca, sg = M[act], C[act], lam[act]
         s = sg[:, None, None]
         Q = s * s * Ma + s * Ca + K[act]
         x, Mx, Cx, Qx, er = _inverse_step(Q, Ma, Ca, sg, phi[act], left=False)
-        y, _, _, _, el = _inverse_step(Q, Ma, Ca, sg, psi[act], left=True)
+        if it == 0:   # the start's left vector serves the first functional (one solve fewer)
+            y, el = psi[act], np.full(act.shape, np.inf)
+        else:
+            y, _, _, _, el = _inverse_step(Q, Ma, Ca, sg, psi[act], left=True)
         # Rayleigh functional: the root d of psi^T Q(sigma + d) phi = a d^2 + b d + c nearest 0
         a = np.einsum("mi,mi->m", y, Mx)
         b = np.einsum("mi,mi->m", y, 2.0 * sg[:, None] * Mx + Cx)
@@ -356,7 +365,7 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
         disc = np.sqrt(b * b - 4.0 * a * c)
         den = np.where(np.abs(b + disc) >= np.abs(b - disc), b + disc, b - disc)
         e = np.maximum(er, el)
-        going = (e > tol) & (e < RQI_STALL * eta[act])       # not converged, still converging
+        going = (e > tol) & ((e < RQI_STALL * eta[act]) | (it == 0))   # not converged, converging
         lam[act], phi[act], psi[act], eta[act] = sg - 2.0 * c / den, x, y, e
         act = act[going]
         if act.size == 0:
@@ -386,12 +395,17 @@ def _take(sys_: System, idx) -> System:
                             ("crank_angle", "M", "C", "K", "P", "D_a", "D_s", "K_structural")})
 
 
-def _pairs_matching(cm: ComplexModes, i: int, phi_prev: np.ndarray):
-    """The pairs of dense modes `cm` at angle `i` that match the shapes `phi_prev` (r, N) by
-    MAC (optimal assignment over all pairs): ``(lam, phi, psi)`` of the positive members."""
+def _pairs_matching(cm: ComplexModes, i: int, lam_prev: np.ndarray, phi_prev: np.ndarray):
+    """The pairs of dense modes `cm` at angle `i` that match the pairs ``(lam_prev, phi_prev)``
+    ((r,), (r, N)): optimal assignment over all pairs by MAC less the relative eigenvalue
+    distance (the Euclidean MAC of the displacement shapes alone can favour a far-apart mode,
+    e.g. a heavily damped 5.5 kHz pair over mode 2 under stiffness damping, MAC 0.97):
+    ``(lam, phi, psi)`` of the positive members."""
     N = phi_prev.shape[1]
     npr = int(cm.n_pairs[i])
-    _, col = linear_sum_assignment(-mac(phi_prev.T, cm.X[i, N:, 0:2 * npr:2]))
+    lam = cm.lam[i, 0:2 * npr:2]
+    cost = np.abs(lam[None, :] - lam_prev[:, None]) / np.abs(lam_prev)[:, None] - mac(phi_prev.T, cm.X[i, N:, 0:2 * npr:2])
+    _, col = linear_sum_assignment(cost)
     pos = 2 * col
     return cm.lam[i, pos], cm.X[i, N:, pos], cm.Xl[i, N:, pos]
 
@@ -407,14 +421,14 @@ def _lost(lam, phi, phi_prev, eta) -> np.ndarray:
     return np.any(~(eta <= RQI_ACCEPT) | (m < TRACK_MAC_MIN), axis=-1) | close
 
 
-def _dense_tracked(sys_: System, idx, phi0: np.ndarray):
-    """Dense pairs at the angles `idx`, each matched by MAC to the previous angle's from the
-    shapes `phi0` (r, N): ``(lam, phi, psi)`` with a leading axis ``len(idx)``."""
+def _dense_tracked(sys_: System, idx, lam0: np.ndarray, phi0: np.ndarray):
+    """Dense pairs at the angles `idx`, each matched to the previous angle's from the pairs
+    ``(lam0, phi0)`` (:func:`_pairs_matching`): ``(lam, phi, psi)``, leading axis ``len(idx)``."""
     cm = complex_modes(_take(sys_, idx), track=False)
-    out, prev = [], phi0
+    out, prev = [], (lam0, phi0)
     for k in range(len(idx)):
-        out.append(_pairs_matching(cm, k, prev))
-        prev = out[-1][1]
+        out.append(_pairs_matching(cm, k, *prev))
+        prev = out[-1][:2]
     return tuple(np.stack(x) for x in zip(*out))
 
 
@@ -445,8 +459,9 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     dense pairs there (the dense check); if not, the chain is redone densely. The next chain's
     modes are ordered to match; if its start set differs (an arriving mode is not among the
     anchor's first `count`, e.g. after a crossing with an untracked mode) it is re-run from the
-    matching dense pairs. With an overdamped mode among the first `count` at an anchor the whole
-    problem goes to :func:`complex_modes`.
+    matching dense pairs. With an overdamped mode among the first `count` at an anchor, or more
+    than ``N // CONTINUE_FRACTION`` pairs asked for, the whole problem goes to
+    :func:`complex_modes`.
 
     Returns
     -------
@@ -459,7 +474,7 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     ends = np.append(anchors[1:], n - 1)                  # the check angle of each chain
     checks = np.append(anchors, n - 1)
     dense = complex_modes(_take(sys_, checks), track=False)
-    if np.any(dense.n_pairs < r) or r > N:
+    if np.any(dense.n_pairs < r) or r > N // CONTINUE_FRACTION:
         return complex_modes(sys_), Continuation(anchors, dense.lam, (), (), dense=True)
     M, C, K = sys_.M, sys_.C, sys_.K
     lam = np.empty((n, r), complex)
@@ -478,13 +493,16 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
             idx = np.minimum(anchors[chains] + s, n - 1)
             p = _predicted(cur, prev)
             e = np.repeat(idx, r)
-            out = rayleigh_quotient_iteration(M[e], C[e], K[e], p[0].ravel(), p[1].reshape(-1, N),
-                                              p[2].reshape(-1, N))
+            try:
+                out = rayleigh_quotient_iteration(M[e], C[e], K[e], p[0].ravel(), p[1].reshape(-1, N),
+                                                  p[2].reshape(-1, N))
+            except np.linalg.LinAlgError:               # a shift exactly on an eigenvalue
+                out = (p[0].ravel(), p[1].reshape(-1, N), p[2].reshape(-1, N), np.full(e.shape, np.inf))
             new = [out[0].reshape(-1, r), out[1].reshape(-1, r, N), out[2].reshape(-1, r, N)]
             lost = _lost(new[0], new[1], cur[1], out[3].reshape(-1, r))
             for c in np.flatnonzero(lost & (s <= length)):
                 fallbacks.append(int(idx[c]))
-                for k, v in enumerate(_dense_tracked(sys_, [idx[c]], cur[1][c])):
+                for k, v in enumerate(_dense_tracked(sys_, [idx[c]], cur[0][c], cur[1][c])):
                     new[k][c] = v[0]
             prev, cur = cur, tuple(new)
             inner, last = s < length, s == length
@@ -500,11 +518,11 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
         arr = tuple(x[c] for x in arriving)
         if j == anchors[c]:
             break                                             # the last angle is an anchor
-        if _agrees(arr, *_pairs_matching(dense, c + 1, arr[1])[:2]) is None:
+        if _agrees(arr, *_pairs_matching(dense, c + 1, arr[0], arr[1])[:2]) is None:
             # the chain lost its modes: redo it densely, tracked from its anchor
             restarted.append(int(c))
             seg = np.arange(anchors[c] + 1, j + 1)
-            got = _dense_tracked(sys_, seg, phi[anchors[c]])
+            got = _dense_tracked(sys_, seg, lam[anchors[c]], phi[anchors[c]])
             lam[seg[:-1]], phi[seg[:-1]], psi[seg[:-1]] = (x[:-1] for x in got)
             arr = tuple(x[-1] for x in got)
         if c + 1 == len(anchors):
@@ -519,7 +537,7 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
                 x[c + 1] = x[c + 1][perm]
         else:                                                 # another set of modes: re-run
             restarted.append(int(c + 1))
-            lam[j], phi[j], psi[j] = _pairs_matching(dense, c + 1, arr[1])
+            lam[j], phi[j], psi[j] = _pairs_matching(dense, c + 1, arr[0], arr[1])
             for x, y in zip(arriving, run(np.array([c + 1]))):
                 x[c + 1] = y[0]
     return _assembled(sys_, lam, phi, psi), Continuation(anchors, dense.lam, tuple(fallbacks), tuple(restarted))

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+import native_model.modes as modes
 from native_model.assembly import assemble, build_model
 from native_model.mesh import bisected_stations, mesh_from_stations
-import native_model.modes as modes
 from native_model.modes import complex_modes, continued_modes, first_order, frozen_modes, mac
 
 ANG = np.radians([0.0, 97.0, 211.0])
@@ -289,8 +289,9 @@ def test_continued_pairs_are_eigenpairs_and_bi_orthogonal(paper_system):
 
 
 def _wrong_shift_once(monkeypatch, step=5):
-    """Make one continuation step of chain 0 start mode 1 at mode 3's eigenvalue (a wrong
-    shift: the iteration then converges to mode 3)."""
+    """Make one continuation step of chain 0 start mode 1 at mode 3's shift and vectors (wrong
+    tracking: the iteration then converges to mode 3; a wrong shift alone is corrected by the
+    iteration, whose first step keeps mode 1's left vector)."""
     calls = {"n": 0}
     original = modes._predicted
 
@@ -298,9 +299,9 @@ def _wrong_shift_once(monkeypatch, step=5):
         p = original(prev, prev2)
         calls["n"] += 1
         if calls["n"] == step:
-            lam = p[0].copy()
-            lam[0, 0] = lam[0, 2]
-            p = (lam,) + tuple(p[1:])
+            p = tuple(x.copy() for x in p)
+            for x in p:
+                x[0, 0] = x[0, 2]
         return p
     monkeypatch.setattr(modes, "_predicted", predicted)
 
