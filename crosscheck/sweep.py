@@ -33,7 +33,7 @@ import os
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -154,7 +154,6 @@ class SweepSpec:
     exudyn_cycles: int | None = None    # None: enough for the slowest mode to settle
     step_check: bool = True             # the uncontrolled Floquet multiplier at half the step too
     scheme: str = "radau"               # native time scheme (radau or paper)
-    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.solver not in ("native", "exudyn", "both"):
@@ -331,7 +330,8 @@ def _points_dir(out: Path) -> Path:
 
 
 def load_done(out: Path, points: list[dict]) -> dict:
-    """Result files already written for these points (by id); unreadable ones are redone."""
+    """Result files already written for these points (by id); unreadable ones, and points
+    whose task itself failed (a worker lost), are redone."""
     done = {}
     for p in points:
         f = out / "points" / f"{point_id(p)}.json"
@@ -339,7 +339,7 @@ def load_done(out: Path, points: list[dict]) -> dict:
             rec = json.loads(f.read_text())
         except (OSError, ValueError):
             continue
-        if rec.get("point") == to_jsonable(p):
+        if rec.get("point") == to_jsonable(p) and not rec.get("task_failure"):
             done[rec["id"]] = rec
     return done
 
@@ -396,10 +396,16 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
         else:
             client, cluster = _local_client(workers or os.cpu_count() or 1)
         try:
-            futures = [client.submit(run_point, cfg_data, p, spec, str(out.resolve()), compute,
-                                     key=f"sweep-point-{point_id(p)}-{os.getpid()}", pure=False) for p in todo]
+            futures = {client.submit(run_point, cfg_data, p, spec, str(out.resolve()), compute,
+                                     key=f"sweep-point-{point_id(p)}-{os.getpid()}", pure=False): p for p in todo}
             for fut in as_completed(futures):
-                finish(fut.result())
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - e.g. the worker died: recorded, redone on --resume
+                    p = futures[fut]
+                    rec = to_jsonable({"point": p, "id": point_id(p), "status": "failed", "task_failure": True,
+                                       "error": f"the task failed: {type(exc).__name__}: {exc}"})
+                finish(rec)
         finally:
             client.close()
             if cluster is not None:
@@ -410,10 +416,6 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
 
 
 # --- what a sweep finds -------------------------------------------------------------------
-def _axis(points: list[dict], key: str) -> np.ndarray:
-    return np.array([p[key] for p in points], float)
-
-
 def crank_rpm(cfg: Config, point: dict) -> float:
     """Crank speed (rpm) of a point: the swept value or the configuration's."""
     return float(point.get(SPEED_KEY, cfg.operation.crank_speed_rpm))

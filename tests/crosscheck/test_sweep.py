@@ -231,6 +231,38 @@ def test_sweep_on_a_running_local_cluster_with_two_workers(paper_cfg, tmp_path):
         assert a["native"] == b["native"] and a["frozen_hz"] == b["frozen_hz"]
 
 
+@pytest.mark.slow
+def test_a_lost_task_is_recorded_and_redone_on_resume(paper_cfg, tmp_path):
+    """A task whose worker dies (here: the process exits) is recorded as failed, the sweep
+    goes on, and --resume redoes it (a numerical failure is not redone: it is deterministic)."""
+    distributed = pytest.importorskip("distributed", reason="the 'sweep' extra (distributed) is not installed")
+    import logging
+
+    import dask
+
+    healed = tmp_path / "healed"
+
+    def compute(cfg, spec, rec):
+        if cfg.operation.crank_speed_rpm == 200.0 and not healed.exists():
+            os._exit(1)
+        rec["native"] = {"uncontrolled": {"floquet_max_abs": 0.5}}
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                     silence_logs=logging.CRITICAL) as cluster:
+        args = dict(scheduler=cluster.scheduler_address, compute=compute)
+        first, _ = run_sweep(paper_cfg, [(SPEED_KEY, [100.0, 200.0])], SweepSpec(control="off"), tmp_path, **args)
+        lost = first["points"][1]
+        assert lost["status"] == "failed" and lost["task_failure"] and "KilledWorker" in lost["error"]
+        # a task queued on the same worker dies with it: it is a lost task too, not a result
+        assert all(p["status"] == "ok" or p["task_failure"] for p in first["points"])
+        n_ok = sum(p["status"] == "ok" for p in first["points"])
+        healed.touch()
+        second, _ = run_sweep(paper_cfg, [(SPEED_KEY, [100.0, 200.0])], SweepSpec(control="off"), tmp_path,
+                              resume=True, **args)
+    assert second["counts"]["resumed"] == n_ok and [p["status"] for p in second["points"]] == ["ok", "ok"]
+
+
 # --- what a sweep finds -------------------------------------------------------------------
 def test_campbell_crossings_agree_with_frozen_frequencies_at_those_speeds(paper_cfg, tmp_path):
     spec = SweepSpec(control="off", cycles=1, harmonics=8, step_check=False)
