@@ -106,11 +106,11 @@ def check_output_file(path, suffix: str | None = None, parameter: str = "out") -
         raise InputError(f"expected a {suffix} file name, got {str(path)!r}", parameter)
     if path.is_dir():
         raise InputError(f"{path} is a folder; give a file name", parameter)
-    _probe_folder(path.parent, parameter)
+    probe_folder(path.parent, parameter)
     return path
 
 
-def _probe_folder(folder: Path, parameter: str) -> None:
+def probe_folder(folder: Path, parameter: str) -> None:
     """Create `folder` if needed and prove it writable by creating a file in it."""
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{folder} exists and is not a folder", parameter)
@@ -120,6 +120,29 @@ def _probe_folder(folder: Path, parameter: str) -> None:
             pass
     except OSError as exc:
         raise InputError(f"cannot write in {folder}: {_os_reason(exc)}", parameter) from None
+
+
+def take_lock(target: Path, parameter: str = "out"):
+    """Lock the output `target` against a concurrent writer; return the open lock file
+    (closing it releases the lock, as does the end of the process).
+
+    The lock is an exclusive ``flock`` on the sibling file ``.<name>.lock`` (it stays).
+
+    Raises
+    ------
+    InputError
+        (``parameter``) If another run holds the lock.
+    """
+    target = Path(target).absolute()
+    lock = open(target.parent / f".{target.name}.lock", "a")  # noqa: SIM115
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        lock.close()
+        if exc.errno in (errno.EAGAIN, errno.EACCES):
+            raise InputError(f"{target} is being written by another run", parameter) from None
+        raise
+    return lock
 
 
 class OutputSet:
@@ -154,8 +177,8 @@ class OutputSet:
         if t.is_dir() and any(t.iterdir()) and not (t / MARKER).is_file():
             raise InputError(f"{target} holds files flexlink did not write; choose an empty or "
                              f"new folder", parameter)
-        _probe_folder(t.parent, parameter)
-        self._lock = self._take_lock()
+        probe_folder(t.parent, parameter)
+        self._lock = take_lock(self.target, parameter)
         try:
             self.path = Path(tempfile.mkdtemp(prefix=f".{t.name}.new-", dir=t.parent))
         except OSError as exc:
@@ -165,17 +188,6 @@ class OutputSet:
         os.umask(umask)
         os.chmod(self.path, 0o777 & ~umask)  # as a plain mkdir would (mkdtemp makes it private)
         (self.path / MARKER).write_text("written by flexlink; replaced whole by the next run\n")
-
-    def _take_lock(self):
-        lock = open(self.target.parent / f".{self.target.name}.lock", "a")  # noqa: SIM115
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            lock.close()
-            if exc.errno in (errno.EAGAIN, errno.EACCES):
-                raise InputError(f"{self.target} is being written by another run", self.parameter) from None
-            raise
-        return lock
 
     def _release(self) -> None:
         if self._lock is not None:

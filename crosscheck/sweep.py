@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crosscheck.outputs import to_jsonable, write_atomic
+from crosscheck.outputs import probe_folder, take_lock, to_jsonable, write_atomic
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import Config, config_from_dict
 
@@ -63,7 +63,7 @@ def _lookup(data, key: str):
         try:
             node = node[part]
         except (KeyError, IndexError, TypeError):
-            raise InputError(f"--param: {key} is not a key of the parameter file") from None
+            raise InputError(f"{key} is not a key of the parameter file", "param") from None
     return node
 
 
@@ -81,29 +81,29 @@ def parse_param(text: str, cfg: Config) -> tuple[str, list]:
     key, sep, spec = text.partition("=")
     key = key.strip()
     if not sep or not key or not spec.strip():
-        raise InputError(f"--param: expected KEY=a:b:step or KEY=v1,v2,..., got {text!r}")
+        raise InputError(f"expected KEY=a:b:step or KEY=v1,v2,..., got {text!r}", "param")
     current = _lookup(cfg.model_dump(), key)
     if isinstance(current, bool) or not isinstance(current, (int, float)):
-        raise InputError(f"--param: {key} is not a numeric key (it holds {current!r})")
+        raise InputError(f"{key} is not a numeric key (it holds {current!r})", "param")
     try:
         numbers = [float(x) for x in spec.split(":" if ":" in spec else ",")]
     except ValueError:
-        raise InputError(f"--param {key}: not numbers: {spec!r}") from None
+        raise InputError(f"{key}: not numbers: {spec!r}", "param") from None
     if ":" in spec:
         if len(numbers) != 3 or not numbers[2] > 0 or numbers[1] < numbers[0]:
-            raise InputError(f"--param {key}: a range a:b:step needs b >= a and step > 0, got {spec!r}")
+            raise InputError(f"{key}: a range a:b:step needs b >= a and step > 0, got {spec!r}", "param")
         a, b, step = numbers
         values = [round(a + i * step, 12) for i in range(int(math.floor((b - a) / step + 1e-9)) + 1)]
     else:
         values = numbers
     if not all(math.isfinite(v) for v in values):
-        raise InputError(f"--param {key}: values must be finite")
+        raise InputError(f"{key}: values must be finite", "param")
     if isinstance(current, int):
         if any(v != round(v) for v in values):
-            raise InputError(f"--param {key}: is an integer key, got {spec!r}")
+            raise InputError(f"{key}: is an integer key, got {spec!r}", "param")
         values = [int(round(v)) for v in values]
     if len(set(values)) != len(values):
-        raise InputError(f"--param {key}: repeated values in {spec!r}")
+        raise InputError(f"{key}: repeated values in {spec!r}", "param")
     return key, values
 
 
@@ -122,9 +122,9 @@ def with_point(cfg: Config, point: dict) -> Config:
 def grid(params: list[tuple[str, list]]) -> list[dict]:
     """All points of one or two parameters (the first varies fastest)."""
     if not 1 <= len(params) <= 2:
-        raise InputError(f"--param: give one or two parameters, got {len(params)}")
+        raise InputError(f"give one or two parameters, got {len(params)}", "param")
     if len(params) == 2 and params[0][0] == params[1][0]:
-        raise InputError(f"--param: {params[0][0]} given twice")
+        raise InputError(f"{params[0][0]} given twice", "param")
     (k1, v1), *rest = params
     if not rest:
         return [{k1: a} for a in v1]
@@ -157,12 +157,12 @@ class SweepSpec:
 
     def __post_init__(self):
         if self.solver not in ("native", "exudyn", "both"):
-            raise InputError(f"--solver: expected native, exudyn or both, got {self.solver!r}")
+            raise InputError(f"expected native, exudyn or both, got {self.solver!r}", "solver")
         if self.control not in ("off", "on", "both"):
-            raise InputError(f"--control: expected off, on or both, got {self.control!r}")
+            raise InputError(f"expected off, on or both, got {self.control!r}", "control")
         for name in ("modes", "harmonics", "exudyn_mesh", "exudyn_subintervals", "exudyn_steps_per_cycle"):
             if getattr(self, name) < 1:
-                raise InputError(f"--{name.replace('_', '-')}: expected a positive integer")
+                raise InputError(f"expected a positive integer, got {getattr(self, name)}", name)
 
     def as_dict(self) -> dict:
         """The settings as a plain dict (field name -> value)."""
@@ -298,13 +298,17 @@ def run_point(cfg_data: dict, point: dict, spec: SweepSpec, out_dir: str | None 
     `cfg_data` is the base configuration as a plain mapping (it travels to Dask workers);
     ``compute(cfg, spec, rec)`` fills the record; the file ``out_dir/points/<id>.json`` is
     written atomically (when `out_dir` is given). A point whose study fails numerically (an
-    unstable loop) still records its Floquet multipliers (``native_floquet_max_abs``).
+    unstable loop) still records its Floquet multipliers (``native_floquet_max_abs``). Bad
+    input (an :class:`InputError` of a setting, such as too few subintervals) is returned
+    as status ``bad_input`` with no file: :func:`execute` stops the sweep on it.
     """
     t0 = time.perf_counter()
     rec = {"point": point, "id": point_id(point), "status": "ok", "error": None, "pid": os.getpid()}
     try:
         cfg = with_point(config_from_dict(cfg_data), point)
         compute(cfg, spec, rec)
+    except InputError as exc:  # a setting every point shares is bad: the sweep stops (no file)
+        return {**to_jsonable(rec), "status": "bad_input", "error": exc.reason, "parameter": exc.parameter}
     except Exception as exc:  # noqa: BLE001 - a failed point is recorded with its error; the sweep goes on
         rec["status"] = "failed"
         rec["error"] = f"{type(exc).__name__}: {exc}"
@@ -371,6 +375,9 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
         bar.update(len(done))
 
     def finish(rec):
+        if rec["status"] == "bad_input":  # the library's parameter name; the command line shows its flag
+            where = "" if rec["parameter"] else f"at {rec['point']}: "
+            raise InputError(where + rec["error"], rec["parameter"])
         records[rec["id"]] = rec
         f = _points_dir(out) / f"{rec['id']}.json"
         if not f.exists():
@@ -392,7 +399,7 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
             try:
                 client, cluster = Client(scheduler, timeout="10s"), None
             except (OSError, TimeoutError) as exc:
-                raise InputError(f"--scheduler: cannot reach a Dask scheduler at {scheduler}: {exc}") from None
+                raise InputError(f"cannot reach a Dask scheduler at {scheduler}: {exc}", "scheduler") from None
         else:
             client, cluster = _local_client(workers or os.cpu_count() or 1)
         try:
@@ -403,8 +410,10 @@ def execute(cfg: Config, points: list[dict], spec: SweepSpec, out: Path, done: d
                     rec = fut.result()
                 except Exception as exc:  # noqa: BLE001 - e.g. the worker died: recorded, redone on --resume
                     p = futures[fut]
-                    rec = to_jsonable({"point": p, "id": point_id(p), "status": "failed", "task_failure": True,
-                                       "error": f"the task failed: {type(exc).__name__}: {exc}"})
+                    # the worker may have written the point's file before it died (its result lost)
+                    rec = load_done(out, [p]).get(point_id(p)) or to_jsonable(
+                        {"point": p, "id": point_id(p), "status": "failed", "task_failure": True,
+                         "error": f"the task failed: {type(exc).__name__}: {exc}"})
                 finish(rec)
         finally:
             client.close()
@@ -575,11 +584,11 @@ def _check_resumable(out: Path, man: dict) -> None:
     except OSError:
         return
     except ValueError:
-        raise InputError(f"--resume: {f} is not valid JSON") from None
+        raise InputError(f"{f} is not valid JSON", "resume") from None
     diff = [k for k in man if old.get(k) != man[k]]
     if diff:
-        raise InputError(f"--resume: {out} holds a different sweep ({', '.join(diff)} differ); "
-                         "use the same arguments or another --out")
+        raise InputError(f"{out} holds a different sweep ({', '.join(diff)} differ); "
+                         "use the same arguments or another --out", "resume")
 
 
 def run_sweep(cfg: Config, params: list[tuple[str, list]], spec: SweepSpec, out: Path,
@@ -611,24 +620,36 @@ def run_sweep(cfg: Config, params: list[tuple[str, list]], spec: SweepSpec, out:
     paths : list of Path
         The files written (besides the point files).
     """
-    from crosscheck import sweep_report
-
     points = grid(params)
     for p in points:  # every point's configuration is valid before anything runs
         try:
             with_point(cfg, p)
         except InputError as exc:
-            raise InputError(f"--param point {p}: {exc}") from None
+            raise InputError(f"point {p}: {exc}", "param") from None
     out = Path(out)
     man = manifest(cfg, params, spec)
-    if resume:
-        _check_resumable(out, man)
-    _points_dir(out)
-    write_atomic(out / "manifest.json", json.dumps(man, indent=1) + "\n")
-    done = load_done(out, points) if resume else {}
-    t0 = time.perf_counter()
-    records = execute(cfg, points, spec, out, done, scheduler, workers, serial, progress, compute)
-    wall = time.perf_counter() - t0
+    probe_folder(out, "out")
+    lock = take_lock(out)  # one sweep at a time in a folder (held to the end of this run)
+    try:
+        if resume:
+            _check_resumable(out, man)
+        else:  # a fresh sweep: no point files of an earlier one stay beside its own
+            for f in _points_dir(out).glob("*.json"):
+                f.unlink()
+        write_atomic(out / "manifest.json", json.dumps(man, indent=1) + "\n")
+        done = load_done(out, points) if resume else {}
+        t0 = time.perf_counter()
+        records = execute(cfg, points, spec, out, done, scheduler, workers, serial, progress, compute)
+        wall = time.perf_counter() - t0
+        return _summarise(cfg, params, spec, out, points, records, done, wall)
+    finally:
+        lock.close()
+
+
+def _summarise(cfg, params, spec, out, points, records, done, wall) -> tuple[dict, list[Path]]:
+    """Write ``sweep.json`` and the report of a finished sweep (:func:`run_sweep`)."""
+    from crosscheck import sweep_report
+
     tab = table(cfg, params, records)
     found = findings(tab, spec)
     ok = sum(records[point_id(p)]["status"] == "ok" for p in points)

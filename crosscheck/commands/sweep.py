@@ -45,7 +45,7 @@ def add_parser(sub) -> None:
     p.add_argument("--exudyn-mesh", default="2", help="elements per link in the Exudyn comparison (default 2)")
     p.add_argument("--exudyn-subintervals", default="720",
                    help="native subintervals per cycle of the Exudyn comparison (default 720)")
-    p.add_argument("--exudyn-steps", default="2000", help="Exudyn time steps per cycle (default 2000)")
+    p.add_argument("--exudyn-steps", dest="exudyn_steps_per_cycle", default="2000", help="Exudyn time steps per cycle (default 2000)")
     p.add_argument("--exudyn-cycles", default=None,
                    help="Exudyn cycles (default: until the slowest mode's transient is below 1e-3)")
     p.add_argument("--no-step-check", action="store_true",
@@ -67,7 +67,7 @@ def _int_option(args, name: str):
     try:
         return _positive(v)
     except InputError as exc:
-        raise InputError(f"--{name.replace('_', '-')}: {exc}") from None
+        raise InputError(exc.reason, name) from None  # the command line names the flag of `name`
 
 
 def run(args) -> int:
@@ -82,7 +82,7 @@ def run(args) -> int:
                      subintervals=_int_option(args, "subintervals"), modes=_int_option(args, "modes"),
                      harmonics=_int_option(args, "harmonics"), exudyn_mesh=_int_option(args, "exudyn_mesh"),
                      exudyn_subintervals=_int_option(args, "exudyn_subintervals"),
-                     exudyn_steps_per_cycle=_int_option(args, "exudyn_steps"),
+                     exudyn_steps_per_cycle=_int_option(args, "exudyn_steps_per_cycle"),
                      exudyn_cycles=_int_option(args, "exudyn_cycles"), step_check=not args.no_step_check)
     summary, paths = run_sweep(cfg, params, spec, Path(args.out), resume=args.resume, scheduler=args.scheduler,
                                workers=_int_option(args, "workers"), serial=args.serial,

@@ -19,7 +19,8 @@ import scipy.linalg
 from scipy.optimize import brentq
 from scipy.special import mathieu_a, mathieu_b
 
-from crosscheck.outputs import to_jsonable
+from crosscheck.cli import main
+from crosscheck.outputs import take_lock, to_jsonable
 from crosscheck.sweep import (
     SPEED_KEY,
     SweepSpec,
@@ -80,6 +81,54 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path):
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("flexlink sweep: error:"), r.stderr
+
+
+def _cli_error(capsys, *args) -> str:
+    """Run ``flexlink sweep ARGS`` in this process; assert exit 2 and one line; return it."""
+    code = main(["sweep", *args])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("flexlink sweep: error:"), err
+    return err[0]
+
+
+def test_a_bad_setting_stops_the_sweep_naming_its_flag(tmp_path, capsys):
+    """A setting the study rejects (too few subintervals) is bad input for every point: exit 2
+    with the flag, not a sweep of failed points; no point file is left."""
+    line = _cli_error(capsys, "--param", "operation.crank_speed_rpm=100,200", "--subintervals", "3",
+                      "--control", "off", "--serial", "--out", str(tmp_path / "s"))
+    assert "--subintervals: expected at least 4" in line
+    assert not list((tmp_path / "s" / "points").glob("*.json"))
+    with pytest.raises(InputError) as exc:
+        SweepSpec(exudyn_steps_per_cycle=0)
+    assert exc.value.parameter == "exudyn_steps_per_cycle"  # the command line shows --exudyn-steps
+    assert "--exudyn-steps:" in _cli_error(capsys, "--param", "operation.crank_speed_rpm=100",
+                                           "--exudyn-steps", "0", "--out", str(tmp_path / "s"))
+
+
+def test_a_second_sweep_into_the_same_folder_is_refused(paper_cfg, tmp_path, capsys):
+    """While one sweep writes a folder (its lock held), another into it exits 2 with one line;
+    once the lock is released a sweep runs there."""
+    out = tmp_path / "s"
+    lock = take_lock(out)  # as a running sweep holds it
+    try:
+        line = _cli_error(capsys, "--param", "operation.crank_speed_rpm=100", "--serial", "--out", str(out))
+        assert "--out:" in line and "being written by another run" in line
+    finally:
+        lock.close()
+    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [100.0])], SweepSpec(control="off"), out, serial=True,
+                           compute=_fake_compute)
+    assert summary["counts"]["ok"] == 1
+
+
+def _fake_compute(cfg, spec, rec):
+    rec["native"] = {"uncontrolled": {"floquet_max_abs": cfg.operation.crank_speed_rpm / 1000}}
+
+
+def test_a_fresh_sweep_keeps_no_point_files_of_an_earlier_one(paper_cfg, tmp_path):
+    spec, args = SweepSpec(control="off"), dict(serial=True, compute=_fake_compute)
+    run_sweep(paper_cfg, [(SPEED_KEY, [100.0, 200.0])], spec, tmp_path, **args)
+    run_sweep(paper_cfg, [(SPEED_KEY, [300.0])], spec, tmp_path, **args)
+    assert [f.stem for f in (tmp_path / "points").glob("*.json")] == [point_id({SPEED_KEY: 300.0})]
 
 
 # --- the per-point computation -------------------------------------------------------------
