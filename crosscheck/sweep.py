@@ -169,24 +169,9 @@ class SweepSpec:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-#: Native model variants compared with Exudyn: name -> ``model`` overrides. Plain KED is the
-#: paper's model; variants with geometric stiffness are added when the parameter file has
-#: that switch (:func:`native_variants`).
-NATIVE_VARIANTS = {"ked": {}}
-
-
-def native_variants(cfg: Config) -> dict:
-    """The native variants this configuration supports (plain KED, and geometric stiffness)."""
-    out = dict(NATIVE_VARIANTS)
-    if "geometric_stiffness" in type(cfg.model).model_fields:
-        out = {"ked": {"geometric_stiffness": "none"}}
-        out.update({f"gs_{v}": {"geometric_stiffness": v} for v in ("quasi_static", "dynamic")})
-    return out
-
-
 def _case_metrics(m: dict) -> dict:
-    keep = ("floquet_max_abs", "steady_peak_m", "steady_rms_m", "steady_source",
-            "max_abs_voltage_V", "saturated_fraction")
+    keep = ("floquet_max_abs", "steps_per_cycle", "time_error_estimate", "steady_peak_m", "steady_rms_m",
+            "steady_source", "max_abs_voltage_V", "saturated_fraction")
     return {k: m[k] for k in keep if k in m}
 
 
@@ -198,26 +183,38 @@ def native_point(cfg: Config, spec: SweepSpec) -> dict:
     return {name: _case_metrics(c.metrics) for name, c in st.cases.items()}
 
 
-#: A point's Floquet multiplier counts as converged in the time step when halving the step
-#: changes the uncontrolled |mu| by less than this fraction. Measured on the paper's linkage:
-#: S = 360 -> 720 changes it by up to 22 % (500 rpm) and S = 360 puts a spurious unstable
-#: range at 630-780 rpm (|mu| = 2.02 at 700 rpm, 0.62 at S = 720 and 1440); S = 1440 -> 2880
-#: changes it by at most 0.3 % (100, 300, 500, 650, 800 rpm).
+#: A point's Floquet multiplier counts as converged in the time step when doubling the step
+#: changes the uncontrolled |mu| by at most this much (absolute: stability is decided by the
+#: distance of |mu| to 1, and the chart draws |mu| against that line). Measured on the
+#: paper's linkage: with the Radau default the study's steps n against n/2 change |mu| by at
+#: most 0.0013 (50 rpm, |mu| 0.0009 -> 0.0022; 100 rpm 0.0009, 300 rpm 0.0004, 500 rpm 3e-5,
+#: 800 rpm 1e-4), while the paper scheme at S = 360 puts a spurious unstable range at
+#: 630-780 rpm (|mu| = 2.02 at 700 rpm, 0.62 at S = 720 and 1440).
 STEP_TOLERANCE = 0.01
 
 
-def step_check(cfg: Config, spec: SweepSpec, mu: float | None = None) -> dict:
-    """The uncontrolled Floquet multiplier at the study's subintervals S (`mu` when the study
-    gave it) and at 2 S: a step-doubling estimate of its time-discretisation error."""
-    S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
+def step_check(cfg: Config, spec: SweepSpec, case: dict | None = None) -> dict:
+    """A step-doubling estimate of the uncontrolled Floquet multiplier's time-discretisation
+    error: ``|mu|`` at two step sizes and their difference.
 
+    With the study's uncontrolled `case` (its ``floquet_max_abs`` at ``steps_per_cycle`` n)
+    the other size is n/2 (cheap; the change bounds the error of the finer n). Without (the
+    study failed, e.g. unstable) ``|mu|`` is taken at the sweep's subintervals S and at 2 S:
+    whether a finer step keeps the instability.
+    """
     def at(n):
         return floquet_max_abs(cfg, replace(spec, control="off", subintervals=n))["uncontrolled"]
 
-    mu = at(S) if mu is None else mu
-    mu2 = at(2 * S)
-    return {"subintervals": S, "floquet_max_abs": mu, "floquet_max_abs_half_step": mu2,
-            "relative_change": abs(mu2 - mu) / mu2, "converged": bool(abs(mu2 - mu) <= STEP_TOLERANCE * mu2)}
+    if case is not None:
+        n, mu = case["steps_per_cycle"], case["floquet_max_abs"]
+        other = n // 2
+    else:
+        n = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
+        mu, other = at(n), 2 * n
+    mu2 = at(other)
+    change = abs(mu2 - mu)
+    return {"steps_per_cycle": [n, other], "floquet_max_abs": [mu, mu2], "change": change,
+            "converged": bool(change <= STEP_TOLERANCE)}
 
 
 def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
@@ -259,20 +256,19 @@ def exudyn_cycles_needed(cfg: Config, f_min_hz: float) -> int:
 
 
 def exudyn_point(cfg: Config, spec: SweepSpec, f_min_hz: float) -> tuple[dict, dict]:
-    """Exudyn's uncontrolled steady cycle and the NRMSE of each native variant against it."""
-    from crosscheck.scenarios import QUICK, uncontrolled_response
+    """Exudyn's uncontrolled steady cycle (one run) and the NRMSE of each native variant of
+    the cross-check (:data:`crosscheck.scenarios.VARIANTS`: geometric stiffness ``none`` =
+    plain KED, ``quasi_static``, ``dynamic`` = matched) against it."""
+    from crosscheck.scenarios import QUICK, VARIANTS, uncontrolled_response
     from native_model.cycle_metrics import peak_rms
-    from native_model.parameters import with_overrides
 
     cycles = spec.exudyn_cycles or exudyn_cycles_needed(cfg, f_min_hz)
     st = replace(QUICK, response_mesh=spec.exudyn_mesh, subintervals=spec.exudyn_subintervals,
-                 exudyn_cycles=cycles, steps_per_cycle=spec.exudyn_steps_per_cycle)
-    exu, nrmse = None, {}
-    for name, over in native_variants(cfg).items():
-        r = uncontrolled_response(with_overrides(cfg, model=over) if over else cfg, st, progress=lambda s: None)
-        nrmse[name] = {**r["nrmse"], "max": max(r["nrmse"].values()), "native_peak_m": r["native_peak_m"]}
-        exu = exu or {"uncontrolled": {**peak_rms(r["exudyn_mid"]).as_dict(),
-                                       "cycles": cycles, "damping_model": "stiffness"}}
+                 exudyn_cycles=cycles, steps_per_cycle=spec.exudyn_steps_per_cycle, refine=())
+    r = uncontrolled_response(cfg, st, progress=lambda s: None, variants=VARIANTS)
+    nrmse = {v: {**c["nrmse"], "max": max(c["nrmse"].values()), "native_peak_m": c["native_peak_m"]}
+             for v, c in r["native"].items()}
+    exu = {"uncontrolled": {**peak_rms(r["exudyn_mid"]).as_dict(), "cycles": cycles, "damping_model": "stiffness"}}
     return exu, nrmse
 
 
@@ -285,8 +281,7 @@ def point_metrics(cfg: Config, spec: SweepSpec, rec: dict) -> None:
             rec["native"] = native_point(cfg, spec)
         finally:  # also for a study that failed (an unstable loop may be the step's artefact)
             if spec.step_check:
-                mu = rec.get("native", {}).get("uncontrolled", {}).get("floquet_max_abs")
-                rec["step_check"] = step_check(cfg, spec, mu)
+                rec["step_check"] = step_check(cfg, spec, rec.get("native", {}).get("uncontrolled"))
     if spec.solver in ("exudyn", "both"):
         rec["exudyn"], rec["nrmse"] = exudyn_point(cfg, spec, rec["frozen_hz"]["min"][0])
 
@@ -348,13 +343,34 @@ def load_done(out: Path, points: list[dict]) -> dict:
     return done
 
 
-def _local_client(workers: int):
-    import logging
+#: Modules a local cluster's worker processes import before they start (see :func:`_local_client`).
+WORKER_PRELOAD = ("distributed", "numpy", "scipy.linalg", "native_model.study", "native_model.modes",
+                  "crosscheck.sweep")
 
+
+def _local_client(workers: int):
+    """A client of a new local cluster of `workers` single-threaded worker processes.
+
+    Where the platform has it, the workers are forked from one fork server that has imported
+    :data:`WORKER_PRELOAD` (instead of each spawned worker importing them itself): measured
+    under a load average of 19, the start of 2 workers and their first tasks took 4.8 s + 0.5 s
+    instead of 15.8 s + 14.4 s, and 0 s instead of 4.4 s of the workers' CPU. One BLAS thread
+    per worker (Dask sets ``OPENBLAS_NUM_THREADS=1`` etc. before the fork server starts).
+    """
+    import logging
+    import multiprocessing
+
+    import dask
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=":0", silence_logs=logging.ERROR)
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        if method == "forkserver":
+            from distributed.utils import get_mp_context
+
+            get_mp_context().set_forkserver_preload(list(WORKER_PRELOAD))  # after Dask's own list
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -527,7 +543,7 @@ def table(cfg: Config, params: list[tuple[str, list]], records: dict) -> dict:
             for ax in "xy":
                 row[f"peak_{case}_{ax}"] = col(lambda rec, c=case, a=ax: rec["native"][c]["steady_peak_m"][a])
                 row[f"rms_{case}_{ax}"] = col(lambda rec, c=case, a=ax: rec["native"][c]["steady_rms_m"][a])
-        row["step_change"] = col(lambda rec: rec["step_check"]["relative_change"])
+        row["step_change"] = col(lambda rec: rec["step_check"]["change"])
         row["max_voltage_V"] = col(lambda rec: max(rec["native"]["controlled"]["max_abs_voltage_V"].values()))
         row["saturated_fraction"] = col(lambda rec: rec["native"]["controlled"]["saturated_fraction"])
         for ax in "xy":
@@ -545,7 +561,7 @@ def table(cfg: Config, params: list[tuple[str, list]], records: dict) -> dict:
 def findings(tab: dict, spec: SweepSpec) -> dict:
     """Crossings, unstable ranges, response peaks and model-form trust limits per row, and
     the points whose Floquet multiplier is not converged in the time step
-    (``step_unconverged``: halving the step changes it by more than :data:`STEP_TOLERANCE`)."""
+    (``step_unconverged``: doubling the step changes it by more than :data:`STEP_TOLERANCE`)."""
     x = np.asarray(tab["x"], float)
     rows = []
     for row in tab["rows"]:

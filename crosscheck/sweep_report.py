@@ -75,7 +75,7 @@ def floquet_chart(tab: dict, found: dict, path: Path) -> Path:
         bad = np.isin(x, f["step_unconverged"])
         if np.any(bad):
             ax.plot(x[bad], row["floquet_uncontrolled"][bad], "o", mfc="none", mec="r", ms=7,
-                    label=_label(tab, row, f"halving the step changes |μ| by > {STEP_TOLERANCE:.0%}"))
+                    label=_label(tab, row, f"doubling the step changes |μ| by > {STEP_TOLERANCE:g}"))
     ax.axhline(1.0, color="r", lw=0.8, ls="--", label="|μ| = 1 (stability limit)")
     ax.set_xlabel(tab["x_key"])
     ax.set_ylabel("largest Floquet multiplier |μ|")
@@ -105,6 +105,11 @@ def peak_chart(tab: dict, path: Path) -> Path:
     return save(fig, path)
 
 
+def _variant_label(v: str) -> str:
+    """A native variant (its ``model.geometric_stiffness``) as the charts name it."""
+    return "plain KED (no geometric stiffness)" if v == "none" else f"geometric stiffness {v}"
+
+
 def nrmse_chart(tab: dict, path: Path) -> Path:
     """NRMSE (worse of X and Y) of each native variant against Exudyn."""
     x = np.asarray(tab["x"], float)
@@ -112,7 +117,7 @@ def nrmse_chart(tab: dict, path: Path) -> Path:
     for i, row in enumerate(tab["rows"]):
         for j, (v, err) in enumerate(row["nrmse"].items()):
             ax.semilogy(x, err * 100, ["-", "--", ":"][j % 3], color=f"C{i}", marker=".", ms=3,
-                        label=_label(tab, row, v))
+                        label=_label(tab, row, _variant_label(v)))
     for lvl in TRUST_LEVELS:
         ax.axhline(lvl * 100, color="gray", lw=0.7, ls="--")
     ax.set_xlabel(tab["x_key"])
@@ -173,8 +178,8 @@ def html_page(summary: dict, tab: dict, found: dict, images: list[Path]) -> str:
                              for case, rs in f["unstable"].items() for r in rs]) if any(f["unstable"].values())
                      else "<p>none: every point is stable</p>")
         if f["step_unconverged"]:
-            parts.append(f"<p>Floquet multiplier not converged in the time step (halving it changes |μ| by "
-                         f"more than {STEP_TOLERANCE:.0%}) at {tab['x_key']} = "
+            parts.append(f"<p>Floquet multiplier not converged in the time step (doubling it changes |μ| by "
+                         f"more than {STEP_TOLERANCE:g}) at {tab['x_key']} = "
                          f"{', '.join(f'{v:g}' for v in f['step_unconverged'])}: refine --subintervals.</p>")
         if f["trusted_up_to"]:
             parts.append(f"<h2>Model-form error within a level up to{tag}</h2>")

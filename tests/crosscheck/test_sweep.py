@@ -155,7 +155,7 @@ def test_exudyn_point_is_the_cross_checks_single_speed_comparison(paper_cfg, tmp
     at that speed (bit for bit), and the NRMSE chart is drawn."""
     from dataclasses import replace
 
-    from crosscheck.scenarios import QUICK, uncontrolled_response
+    from crosscheck.scenarios import QUICK, VARIANTS, uncontrolled_response
 
     spec = SweepSpec(solver="both", control="off", cycles=1, subintervals=120, exudyn_cycles=2,
                      exudyn_steps_per_cycle=500, exudyn_subintervals=360)
@@ -163,9 +163,10 @@ def test_exudyn_point_is_the_cross_checks_single_speed_comparison(paper_cfg, tmp
     rec = summary["points"][0]
     assert rec["status"] == "ok", rec["error"]
     st = replace(QUICK, response_mesh=2, subintervals=360, exudyn_cycles=2, steps_per_cycle=500)
-    direct = uncontrolled_response(paper_cfg, st, 300.0, progress=lambda s: None)
-    assert set(rec["nrmse"]) == {"ked", "gs_quasi_static", "gs_dynamic"}
-    assert {ax: rec["nrmse"]["ked"][ax] for ax in "xy"} == direct["nrmse"]
+    direct = uncontrolled_response(paper_cfg, st, 300.0, progress=lambda s: None, variants=VARIANTS)
+    assert set(rec["nrmse"]) == set(VARIANTS) == {"none", "quasi_static", "dynamic"}
+    for v in VARIANTS:  # one Exudyn run, each variant compared with it
+        assert {ax: rec["nrmse"][v][ax] for ax in "xy"} == direct["native"][v]["nrmse"]
     assert rec["exudyn"]["uncontrolled"]["steady_peak_m"] == direct["exudyn_peak_m"]
     assert (tmp_path / "nrmse.png") in paths
 
@@ -213,19 +214,36 @@ def test_a_point_the_study_rejects_as_unstable_keeps_its_floquet_multiplier(pape
 def test_step_check_flags_the_spurious_instability_of_a_coarse_step(paper_cfg, tmp_path):
     """At 700 rpm and S = 360 subintervals the paper's piecewise-constant scheme is unstable
     (|mu| = 2.02) where S = 720 and 1440 agree on 0.61-0.62: the point is flagged. At 500 rpm
-    and S = 720 halving the step changes |mu| by 1e-4 (0.52440 -> 0.52446): not flagged."""
+    and S = 1440 doubling the step (720) changes |mu| by 6e-5 (0.52446 -> 0.52440): not flagged."""
     coarse, _ = run_sweep(paper_cfg, [(SPEED_KEY, [700.0])],
                           SweepSpec(control="off", cycles=1, subintervals=360, scheme="paper"),
                           tmp_path / "c", serial=True)
     rec = coarse["points"][0]
     assert rec["status"] == "failed" and "unstable" in rec["error"]
-    assert rec["step_check"]["floquet_max_abs"] > 1 > rec["step_check"]["floquet_max_abs_half_step"]
+    assert rec["step_check"]["steps_per_cycle"] == [360, 720]
+    mu, mu_fine = rec["step_check"]["floquet_max_abs"]
+    assert mu > 1 > mu_fine
     assert coarse["findings"]["rows"][0]["step_unconverged"] == [700.0]
     fine, _ = run_sweep(paper_cfg, [(SPEED_KEY, [500.0])],
-                        SweepSpec(control="off", cycles=1, subintervals=720, scheme="paper"),
+                        SweepSpec(control="off", cycles=1, subintervals=1440, scheme="paper"),
                         tmp_path / "f", serial=True)
-    assert fine["points"][0]["step_check"]["converged"]
+    rec = fine["points"][0]
+    assert rec["step_check"]["steps_per_cycle"] == [1440, 720] and rec["step_check"]["converged"]
+    assert rec["step_check"]["floquet_max_abs"][0] == rec["native"]["uncontrolled"]["floquet_max_abs"]
     assert fine["findings"]["rows"][0]["step_unconverged"] == []
+
+
+def test_step_check_of_the_adaptive_study_is_at_the_studys_own_steps(paper_cfg, tmp_path):
+    """With the Radau default the study picks its steps per cycle n itself (720 at 100 rpm):
+    the check compares |mu| at n (the study's) with n/2, not with a fixed S."""
+    summary, _ = run_sweep(paper_cfg, [(SPEED_KEY, [100.0])], SweepSpec(control="off", cycles=1),
+                           tmp_path, serial=True)
+    rec = summary["points"][0]
+    n = rec["native"]["uncontrolled"]["steps_per_cycle"]
+    assert rec["step_check"]["steps_per_cycle"] == [n, n // 2]
+    mu, mu_coarse = rec["step_check"]["floquet_max_abs"]
+    assert mu == rec["native"]["uncontrolled"]["floquet_max_abs"] and mu != mu_coarse
+    assert rec["step_check"]["converged"]  # |mu| = 0.046 at 720, 0.045 at 360 steps
 
 
 # --- resume -------------------------------------------------------------------------------
