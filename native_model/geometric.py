@@ -396,25 +396,14 @@ def dynamic_transient(qs: QuasiStaticSteps, cycles: int, limit: float | None = N
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     base, ang, eps_qs, prop = qs.base, qs.angles, qs.strains, qs.propagators
     n, N = prop.subintervals, base.n_dof
-    y0, loads, strains, parts, tables, its, changes = None, None, eps_qs, [], [], [], []
-    for _ in range(cycles):
-        for it in range(1, FIXED_POINT_MAX + 1):
-            r = march(prop, 1, limit, y0=y0, loads=loads, stages=True)
-            Q = r.stage_q.reshape(-1, N)
-            new = element_strains(base, Q, ang)
-            change = _relative_change(new, strains)
-            strains = new
-            loads = -geometric_force(base, Q, ang, new - eps_qs).reshape(n, 3 * N)
-            if change < tol:
-                break
-        else:
-            raise NumericalError(f"dynamic geometric stiffness: a transient cycle's strains still change "
-                                 f"by {change:.1e} (> {tol:g}) after {FIXED_POINT_MAX} iterations")
-        parts.append(r)
-        tables.append(StrainTable(ang, new, periodic=False))
-        its.append(it)
-        changes.append(change)
-        y0 = np.concatenate([r.dq[-1], r.q[-1]])
+
+    def one_pass(y0, loads):
+        r = march(prop, 1, limit, y0=y0, loads=loads, stages=True)
+        Q = r.stage_q.reshape(-1, N)
+        new = element_strains(base, Q, ang)
+        return r, new, -geometric_force(base, Q, ang, new - eps_qs).reshape(n, 3 * N)
+
+    parts, tables, its, changes = _cycle_by_cycle(cycles, tol, ang, eps_qs, None, one_pass)
     return DynamicSolution(prop, _joined(parts, prop.dt * n), tables, its, changes)
 
 
@@ -435,16 +424,31 @@ def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: fl
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = int(subintervals)
     base, ang, qs, prop, corr = _quasi_static_start(model, S, precompute_kw)
-    y0, parts, tables, its, changes = None, [], [], [], []
-    p = prop
+
+    def one_pass(y0, p):
+        r = march(p, 1, limit, y0=y0)
+        new = element_strains(base, r.q, ang)
+        return r, new, corr.applied(prop, r.q, new)
+
     strains = qs.strains[np.arange(ang.size) % qs.strains.shape[0]]
+    parts, tables, its, changes = _cycle_by_cycle(cycles, tol, ang, strains, prop, one_pass)
+    return DynamicSolution(prop, _joined(parts, prop.dt * S), tables, its, changes)
+
+
+def _cycle_by_cycle(cycles: int, tol: float, ang: np.ndarray, strains: np.ndarray, carry, one_pass):
+    """The transient fixed point, cycle by cycle: ``one_pass(y0, carry)`` marches one cycle from
+    `y0` and returns the response, its strains and the next pass's `carry` (its force or
+    propagators); each cycle is passed again until its strains change by less than `tol`, and
+    the next cycle starts from its end state with the last `carry` as predictor.
+
+    Returns the per-cycle responses, strain tables, iteration counts and last changes.
+    """
+    y0, parts, tables, its, changes = None, [], [], [], []
     for _ in range(cycles):
         for it in range(1, FIXED_POINT_MAX + 1):
-            r = march(p, 1, limit, y0=y0)
-            new = element_strains(base, r.q, ang)
+            r, new, carry = one_pass(y0, carry)
             change = _relative_change(new, strains)
             strains = new
-            p = corr.applied(prop, r.q, new)
             if change < tol:
                 break
         else:
@@ -455,7 +459,7 @@ def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: fl
         its.append(it)
         changes.append(change)
         y0 = np.concatenate([r.dq[-1], r.q[-1]])
-    return DynamicSolution(prop, _joined(parts, prop.dt * S), tables, its, changes)
+    return parts, tables, its, changes
 
 
 def _joined(parts: list, period: float) -> Response:
