@@ -34,12 +34,7 @@ from native_model.geometric import FIXED_POINT_TOL, QuasiStaticSteps, dynamic_st
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
-from native_model.simulation import (
-    march,
-    precompute,
-    steady_state,
-    without_control,
-)
+from native_model.simulation import march, precompute, steady_state
 
 
 @dataclass(frozen=True)
@@ -539,10 +534,10 @@ def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
     res = 360.0 / Sp
     if plant.cfg.model.geometric_stiffness == "dynamic":
         qs = QuasiStaticSteps.of(plant, Sp, gains, resolution_deg=res)
-        runs = (("controlled", qs, limit), ("uncontrolled", qs.without_control(), None))
+        runs = (("controlled", qs, limit), ("uncontrolled", qs.open_loop, None))
     else:
         prop = precompute(plant, Sp, path="full", control=True, gains=gains, resolution_deg=res)
-        runs = (("controlled", prop, limit), ("uncontrolled", without_control(prop), None))
+        runs = (("controlled", prop, limit), ("uncontrolled", prop.open_loop, None))
     for name, p, lim in runs:
         fixed = None
         if isinstance(p, QuasiStaticSteps):

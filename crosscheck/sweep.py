@@ -221,14 +221,14 @@ def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
     """Largest Floquet multiplier of each case, also where the loop is unstable (a failed
     study still has a place on the stability chart)."""
     from native_model.assembly import build_model
-    from native_model.simulation import monodromy, precompute, without_control
+    from native_model.simulation import precompute
 
     S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
     prop = precompute(build_model(cfg), S, control=spec.control != "off", path="full", scheme=spec.scheme)
     out = {}
     for name in cases(spec.control):
         on = name == "controlled"
-        Phi, _ = monodromy(prop if on else without_control(prop), on)
+        Phi, _ = (prop if on else prop.open_loop).monodromy()
         out[name] = float(np.max(np.abs(np.linalg.eigvals(Phi))))
     return out
 

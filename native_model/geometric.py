@@ -39,15 +39,16 @@ from native_model.collocation import RADAU_C
 from native_model.errors import InputError, NumericalError
 from native_model.simulation import (
     OUTPUT_RESOLUTION_DEG,
-    CyclePropagators,
-    FactoredCycle,
+    FactoredClosedLoop,
+    FactoredOpenLoop,
+    MapClosedLoop,
+    MapOpenLoop,
+    Propagator,
     Response,
     SteadyState,
     march,
-    monodromy,
     precompute,
     steady_state,
-    without_control,
 )
 
 #: The settings of ``model.geometric_stiffness``.
@@ -153,7 +154,7 @@ class DynamicSolution:
     ``change`` (last relative strain change) per cycle.
     """
 
-    propagators: CyclePropagators
+    propagators: Propagator
     result: object
     strains: object
     iterations: list
@@ -198,7 +199,7 @@ class _Correction:
     closed_loop: np.ndarray | None
 
     @classmethod
-    def of(cls, base: LinkageModel, prop: CyclePropagators, qs: StrainTable):
+    def of(cls, base: LinkageModel, prop: MapOpenLoop | MapClosedLoop, qs: StrainTable):
         S, N = prop.subintervals, base.n_dof
         mid = (np.arange(S) + 0.5) * 2 * np.pi / S
         Minv = np.linalg.inv(assemble(base, mid, base.cfg.operation.crank_speed, damping="none").M)
@@ -206,20 +207,23 @@ class _Correction:
 
         def held(A, Phi):
             return np.linalg.solve(A, (Phi - eye)[:, :, :N]) @ Minv
-        cl = None if prop.Phi_cl is None else held(prop.Ssys + prop.Ainv_D @ prop.Fy, prop.Phi_cl)
-        return cls(base, mid, qs(_Angles(mid)), held(prop.Ssys, prop.Phi), cl)
+        plant = prop.open_loop
+        cl = held(plant.Ssys + plant.Ainv_D @ prop.Fy, prop.Phi_cl) if prop.controlled else None
+        return cls(base, mid, qs(_Angles(mid)), held(plant.Ssys, plant.Phi), cl)
 
-    def applied(self, prop: CyclePropagators, q_boundaries: np.ndarray, strains: np.ndarray) -> CyclePropagators:
+    def applied(self, prop: MapOpenLoop | MapClosedLoop, q_boundaries: np.ndarray,
+                strains: np.ndarray) -> MapOpenLoop | MapClosedLoop:
         """`prop` with the affine terms of the force ``-(K_G(strains) - K_G(quasi-static)) q``
         held over each subinterval at its mid values (boundary averages of the previous
         iterate's `q_boundaries` (S + 1, N) and `strains` (S + 1, n_e))."""
         q_mid = 0.5 * (q_boundaries[:-1] + q_boundaries[1:])
         d_mid = 0.5 * (strains[:-1] + strains[1:]) - self.qs_mid
         f = -geometric_force(self.base, q_mid, self.mid, d_mid)
-        out = {"gQ": prop.gQ + np.einsum("kij,kj->ki", self.open_loop, f)}
-        if self.closed_loop is not None:
-            out["g_cl"] = prop.g_cl + np.einsum("kij,kj->ki", self.closed_loop, f)
-        return replace(prop, **out)
+        plant = prop.open_loop
+        plant = replace(plant, gQ=plant.gQ + np.einsum("kij,kj->ki", self.open_loop, f))
+        if self.closed_loop is None:
+            return plant
+        return replace(prop, plant=plant, g_cl=prop.g_cl + np.einsum("kij,kj->ki", self.closed_loop, f))
 
 
 @dataclass(frozen=True)
@@ -257,8 +261,7 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
         If the strains change by more than `tol` after :data:`FIXED_POINT_MAX` iterations.
     """
     base, ang, qs, prop, corr = _quasi_static_start(model, int(subintervals), precompute_kw)
-    controlled = bool(precompute_kw.get("control"))
-    Phi_T, _ = monodromy(prop, controlled)
+    Phi_T, _ = prop.monodromy()
     mu = np.linalg.eigvals(Phi_T)
     if np.max(np.abs(mu)) >= 1.0:
         raise NumericalError(f"the quasi-static geometric-stiffness loop is unstable: |mu| = {np.max(np.abs(mu)):.6f}")
@@ -266,11 +269,11 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     p, table = prop, None
     strains = qs.strains[np.arange(ang.size) % qs.strains.shape[0]]
     for it in range(1, FIXED_POINT_MAX + 1):
-        _, yp = monodromy(p, controlled)
+        _, yp = p.monodromy()
         y0 = scipy.linalg.lu_solve(lu, yp, check_finite=False)
         if not np.all(np.isfinite(y0)):
             raise NumericalError(f"dynamic geometric stiffness: the fixed point diverges (iteration {it})")
-        resp = march(p if controlled else without_control(p), 1, None, y0=y0)
+        resp = march(p, 1, None, y0=y0)
         new = element_strains(base, resp.q, ang)
         change = _relative_change(new, strains)
         strains = new
@@ -282,7 +285,7 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
                          f"(> {tol:g}) after {FIXED_POINT_MAX} fixed-point iterations")
 
 
-def _stage_displacements(prop: FactoredCycle, y0: np.ndarray) -> np.ndarray:
+def _stage_displacements(prop: FactoredOpenLoop, y0: np.ndarray) -> np.ndarray:
     """Displacements (3 S, N) at the three stages of every step of one cycle from `y0`."""
     N = prop.n_dof
     out = np.empty((prop.subintervals, 3, N))
@@ -320,7 +323,7 @@ def dynamic_steady_cycle(model: LinkageModel, steps: int, tol: float = FIXED_POI
     current = with_strains(base, lambda motion: table[0](motion))
     for it in range(1, FIXED_POINT_MAX + 1):
         prop = precompute(current, n)
-        if not isinstance(prop, FactoredCycle):
+        if not isinstance(prop, FactoredOpenLoop):
             raise InputError("the Radau dynamic steady cycle needs sparse damping (none or stiffness), "
                              f"got {base.cfg.model.damping!r}", "model.damping")
         ss = steady_state(prop)
@@ -346,7 +349,7 @@ class QuasiStaticSteps:
     base: LinkageModel
     angles: np.ndarray
     strains: np.ndarray
-    propagators: FactoredCycle
+    propagators: FactoredOpenLoop | FactoredClosedLoop
 
     @classmethod
     def of(cls, model: LinkageModel, steps: int, gains: tuple | None = None,
@@ -361,14 +364,15 @@ class QuasiStaticSteps:
         eps = table(_Angles(ang))
         prop = precompute(with_strains(base, StrainTable(ang, eps)), n, resolution_deg=resolution_deg,
                           **({"control": True, "gains": gains} if gains is not None else {}))
-        if not isinstance(prop, FactoredCycle):
+        if not isinstance(prop, FactoredOpenLoop | FactoredClosedLoop):
             raise InputError("the Radau dynamic transient needs sparse damping (none or stiffness), "
                              f"got {base.cfg.model.damping!r}", "model.damping")
         return cls(base, ang, eps, prop)
 
-    def without_control(self) -> QuasiStaticSteps:
+    @property
+    def open_loop(self) -> QuasiStaticSteps:
         """The same steps, open loop."""
-        return replace(self, propagators=without_control(self.propagators))
+        return replace(self, propagators=self.propagators.open_loop)
 
 
 def dynamic_transient(qs: QuasiStaticSteps, cycles: int, limit: float | None = None,

@@ -168,7 +168,7 @@ def response_stage(model: LinkageModel, S: int) -> dict:
     Ds = assemble(model, bnd, model.cfg.operation.crank_speed, damping="none").D_s
     out = {"responses.time": np.arange(S + 1) * prop.dt}
     for name, on in (("uncontrolled", False), ("controlled", True)):
-        ss = steady_state(prop, controlled=on)
+        ss = steady_state(prop if on else prop.open_loop)
         q = ss.response.q
         out[f"responses.{name}.coupler_mid"] = np.einsum("nij,nj->ni", Cmid, q)
         out[f"responses.{name}.sensor_voltages"] = np.einsum("nij,nj->ni", Ds, q)

@@ -11,8 +11,13 @@ each. Two time schemes give the step maps ``x_{k+1} = Phi_k x_k + g_k + G_k v``:
   system ``x' = Ssys x + A^-1 (Q + D v)`` propagated exactly by the matrix exponential of the
   augmented matrix (2nd order in the step); responses at the subinterval boundaries.
 
-The system is periodic: the step maps of one cycle are built once (:func:`precompute`) and
-reused for every cycle.
+The system is periodic: the propagator of one cycle is built once (:func:`precompute`) and
+reused for every cycle. There is one propagator type per loop and path (the closed-loop types
+carry the open-loop plant as ``plant``): :class:`FactoredOpenLoop` / :class:`FactoredClosedLoop`
+(full path, Radau steps as banded factors, sparse damping), :class:`MapOpenLoop` /
+:class:`MapClosedLoop` (full path, explicit step maps of either scheme) and
+:class:`ModalOpenLoop` / :class:`ModalClosedLoop` (the modal path). :func:`march` and
+:func:`steady_state` work on any of them; ``controlled`` is a property of the type.
 
 Two paths:
 
@@ -35,7 +40,7 @@ multipliers are the eigenvalues of ``Phi`` (stable iff all ``|mu| < 1``).
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -54,70 +59,415 @@ from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, continued_modes, state_space
 
 
-@dataclass(frozen=True)
-class CyclePropagators:
-    """Everything one cycle needs, per subinterval k (leading axis S).
+class _Cycle:
+    """What every propagator of one crank cycle offers (the protocol of :func:`march` and
+    :func:`steady_state`).
 
-    ``Phi`` (S, n, n), ``gQ`` (S, n) and ``GD`` (S, n, n_a): the open-loop step
-    ``y_{k+1} = Phi_k y_k + gQ_k + GD_k v`` (v held); ``Phi_cl``, ``g_cl``: the closed
-    loop (None without control). ``Fy`` (S, n_a, n), ``v2`` (S, n_a): the control law on
-    the propagated state y (physical x or modal z). ``out_q`` (S+1, N, n) maps y at each
-    subinterval *boundary* to q; ``out_dq`` likewise to q'. Boundary k sits at angle
-    ``k * 2 pi / S``; step k spans boundaries k..k+1 (``subintervals`` counts the steps of
-    one cycle: ``steps_per_subinterval`` per control subinterval).
-
-    Dense output (``radau``): ``stage`` (S, 2, n, n), ``stage_g`` (S, 2, n), ``stage_G``
-    (S, 2, n, n_a) map the step start to the states at the first two stages (``stage_cl``,
-    ``stage_g_cl`` the closed loop's); the response is sampled at ``sample_step`` (the step
-    of each sample of one cycle) with Lagrange weights ``sample_weights`` (n_s, 4) on the
-    nodes (start, stage 1, stage 2, end). Without dense output (``paper``) every boundary is
-    a sample.
+    ``subintervals`` counts the steps of one cycle (``steps_per_subinterval`` per control
+    subinterval for the Radau scheme), ``dt`` is the step; boundary k sits at angle
+    ``k * 2 pi / subintervals`` and step k spans boundaries k..k+1. The propagated state is
+    the physical ``x = {q', q}`` (full path) or the retained modal coordinates (modal path).
+    Dense output (Radau): the response is sampled at ``sample_step`` (the step of each sample
+    of one cycle) with Lagrange weights ``sample_weights`` (n_s, 4) on the nodes (start,
+    stage 1, stage 2, end); without it (``sample_step`` None) every boundary is a sample.
     """
 
-    path: str
-    subintervals: int
-    dt: float
-    Phi: np.ndarray
-    gQ: np.ndarray
-    GD: np.ndarray
-    Phi_cl: np.ndarray | None
-    g_cl: np.ndarray | None
-    Fy: np.ndarray | None
-    v2: np.ndarray | None
-    project: np.ndarray | None
-    out_q: np.ndarray
-    out_dq: np.ndarray
-    modes: ComplexModes | None
-    controller: ModalController | None
-    Ssys: np.ndarray
-    Ainv_D: np.ndarray
-    scheme: str = "paper"
-    steps_per_subinterval: int = 1
-    stage: np.ndarray | None = None
-    stage_g: np.ndarray | None = None
-    stage_G: np.ndarray | None = None
-    stage_cl: np.ndarray | None = None
-    stage_g_cl: np.ndarray | None = None
-    sample_step: np.ndarray | None = None
-    sample_weights: np.ndarray | None = None
+    #: Whether the propagation includes a control law (the closed-loop types).
+    controlled = False
 
     @property
     def samples_per_cycle(self) -> int:
         """Response samples per crank cycle."""
         return self.subintervals if self.sample_step is None else len(self.sample_step)
 
+    @property
+    def open_loop(self):
+        """The same propagation without the control law."""
+        return self
 
-def map_cycle(prop: CyclePropagators, y: np.ndarray, controlled: bool = False,
-              homogeneous: bool = False) -> np.ndarray:
-    """The state one cycle after `y` by the explicit step maps (unsaturated loop; with
-    ``homogeneous`` without the load)."""
-    Phis = prop.Phi_cl if controlled else prop.Phi
-    gs = prop.g_cl if controlled else prop.gQ
-    for k in range(prop.subintervals):
-        if prop.project is not None and k > 0:
-            y = prop.project[k] @ y
-        y = Phis[k] @ y if homogeneous else Phis[k] @ y + gs[k]
-    return y if prop.project is None else prop.project[0] @ y
+    @property
+    def n_states(self) -> int:
+        """Dimension of the propagated state."""
+        return 2 * self.n_dof
+
+    def initial_state(self, x0: np.ndarray | None) -> np.ndarray:
+        """The propagated state at angle 0 of the physical state `x0` (None: zero)."""
+        return np.zeros(self.n_states) if x0 is None else np.asarray(x0, float).copy()
+
+    def physical_state(self, y0: np.ndarray) -> np.ndarray:
+        """The physical state ``{q', q}`` at angle 0 of the propagated state `y0`."""
+        return y0
+
+    def entering(self, k: int, y: np.ndarray) -> np.ndarray:
+        """The propagated state (or columns of states) `y` at boundary ``k > 0`` in step k's
+        coordinates (re-projected on the modal path)."""
+        return y
+
+    def leaving(self, y: np.ndarray) -> np.ndarray:
+        """`y` at the end of a cycle in the coordinates of step 0."""
+        return y
+
+
+class _ClosedLoop(_Cycle):
+    """A plant (``plant``, an open-loop propagator) with the control law ``v = Fy[k] y + v2[k]``
+    held over each control subinterval (``steps_per_subinterval`` steps). Where the
+    unsaturated voltage at a subinterval's start exceeds the limit, :func:`march` propagates
+    that subinterval open loop with the clipped voltage held."""
+
+    controlled = True
+
+    @property
+    def open_loop(self):
+        """The plant, without the control law."""
+        return self.plant
+
+    @property
+    def subintervals(self) -> int:
+        """Steps per cycle."""
+        return self.plant.subintervals
+
+    @property
+    def dt(self) -> float:
+        """The step."""
+        return self.plant.dt
+
+    @property
+    def n_dof(self) -> int:
+        """Elastic degrees of freedom N."""
+        return self.plant.n_dof
+
+    @property
+    def n_inputs(self) -> int:
+        """Actuators n_a."""
+        return self.plant.n_inputs
+
+    @property
+    def n_states(self) -> int:
+        """Dimension of the propagated state."""
+        return self.plant.n_states
+
+    @property
+    def sample_step(self):
+        """Step of each dense-output sample, or None."""
+        return self.plant.sample_step
+
+    @property
+    def sample_weights(self):
+        """Lagrange weights of the dense-output samples, or None."""
+        return self.plant.sample_weights
+
+    def initial_state(self, x0):
+        """As the plant's."""
+        return self.plant.initial_state(x0)
+
+    def physical_state(self, y0):
+        """As the plant's."""
+        return self.plant.physical_state(y0)
+
+    def entering(self, k, y):
+        """As the plant's."""
+        return self.plant.entering(k, y)
+
+    def leaving(self, y):
+        """As the plant's."""
+        return self.plant.leaving(y)
+
+    def _held(self, k: int, y: np.ndarray, limit: float | None, hold: dict):
+        """``(v, held)``: the law's voltage at step k, or the clipped one held since the start
+        of the control subinterval when that saturated (decided there, so the saturating law
+        does not change with the step)."""
+        v = (self.Fy[k] @ y).real + self.v2[k]
+        if k % self.steps_per_subinterval == 0:
+            hold["v"] = (np.clip(v, -limit, limit)
+                         if limit is not None and np.max(np.abs(v)) > limit else None)
+        return (hold["v"], True) if hold["v"] is not None else (v, False)
+
+
+class _FactoredCycle(_Cycle):
+    """Banded Radau steps: the monodromy matrix column by column."""
+
+    #: The periodic state by Newton-Krylov shooting (:func:`krylov_periodic`).
+    dense_periodic = False
+
+    def monodromy(self):
+        """One-cycle transition ``Phi`` and particular response ``y_p`` (from a zero start),
+        formed column by column (2N cycles: tests and small meshes only; :func:`steady_state`
+        does not need it)."""
+        n = self.n_states
+        Phi = np.stack([self.cycle(e, homogeneous=True) for e in np.eye(n)], axis=1)
+        return Phi, self.cycle(np.zeros(n))
+
+
+@dataclass(frozen=True, kw_only=True)
+class FactoredOpenLoop(_FactoredCycle):
+    """Radau steps of one cycle of the full path as banded LU factors (no dense step maps).
+
+    The propagator of the full path with sparse (``none`` or ``stiffness``) damping: a step
+    costs one banded solve (:class:`~native_model.collocation.FactoredSteps`), so a cycle
+    costs O(N). Sampling as in :class:`_Cycle`.
+    """
+
+    subintervals: int
+    dt: float
+    steps: FactoredSteps
+    n_dof: int
+    n_inputs: int
+    sample_step: np.ndarray
+    sample_weights: np.ndarray
+
+    def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
+        """The state one cycle after `x` (``homogeneous``: without the load)."""
+        for k in range(self.subintervals):
+            x, _ = self.steps.advance(k, x, homogeneous=homogeneous, stages=False)
+        return x
+
+    def stepper(self, limit: float | None = None, loads: np.ndarray | None = None):
+        """``step(k, y) -> (y_next, stage states, v, held)``, with extra stage forces
+        ``loads[k]`` (3N, stage-major) if given (`limit` is unused: no control)."""
+        zero = np.zeros(self.n_inputs)
+
+        def step(k, y):
+            y_new, st = self.steps.advance(k, y, load=None if loads is None else loads[k])
+            return y_new, st, zero, False
+        return step
+
+    def closed(self, Fy: np.ndarray, v2: np.ndarray, steps_per_subinterval: int) -> FactoredClosedLoop:
+        """The plant closed by the held-gain law ``v = Fy[k] x + v2[k]`` over step k."""
+        return FactoredClosedLoop(plant=self, feedback=self.steps.feedback(Fy, v2), Fy=Fy, v2=v2,
+                                  steps_per_subinterval=steps_per_subinterval)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FactoredClosedLoop(_ClosedLoop, _FactoredCycle):
+    """:class:`FactoredOpenLoop` closed by given gains: the held-gain law ``v = Fy[k] x +
+    v2[k]`` over step k in Woodbury form (``feedback``,
+    :class:`~native_model.collocation.StateFeedback`): still one banded solve per step."""
+
+    plant: FactoredOpenLoop
+    feedback: StateFeedback
+    Fy: np.ndarray
+    v2: np.ndarray
+    steps_per_subinterval: int = 1
+
+    def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
+        """The state one cycle after `x` by the unsaturated loop (``homogeneous``: without
+        the load and the offsets ``v2``)."""
+        for k in range(self.subintervals):
+            x, _ = self.plant.steps.advance(k, x, homogeneous=homogeneous, stages=False, feedback=self.feedback)
+        return x
+
+    def stepper(self, limit: float | None = None, loads: np.ndarray | None = None):
+        """``step(k, y) -> (y_next, stage states, v, held)`` saturating at `limit`, with extra
+        stage forces ``loads[k]`` if given."""
+        steps, hold = self.plant.steps, {"v": None}
+
+        def step(k, y):
+            v, held = self._held(k, y, limit, hold)
+            load = None if loads is None else loads[k]
+            if held:
+                y_new, st = steps.advance(k, y, v=v, load=load)
+            else:
+                y_new, st = steps.advance(k, y, feedback=self.feedback, load=load)
+            return y_new, st, v, held
+        return step
+
+
+class _MapCycle(_Cycle):
+    """Explicit affine step maps ``y_{k+1} = Phi_k y_k + g_k`` of the (open or closed) loop:
+    ``transitions()`` gives ``(Phi, g)`` (S, n, n) and (S, n)."""
+
+    def cycle(self, y: np.ndarray, homogeneous: bool = False) -> np.ndarray:
+        """The state one cycle after `y` by the explicit step maps (unsaturated loop;
+        ``homogeneous``: without the load)."""
+        Phis, gs = self.transitions()
+        for k in range(self.subintervals):
+            if k > 0:
+                y = self.entering(k, y)
+            y = Phis[k] @ y if homogeneous else Phis[k] @ y + gs[k]
+        return self.leaving(y)
+
+    def monodromy(self):
+        """One-cycle transition ``Phi`` and particular response ``y_p`` (from a zero start)."""
+        Phis, gs = self.transitions()
+        n = Phis.shape[-1]
+        Phi = np.eye(n, dtype=Phis.dtype)
+        yp = np.zeros(n, dtype=Phis.dtype)
+        for k in range(self.subintervals):
+            if k > 0:
+                Phi, yp = self.entering(k, Phi), self.entering(k, yp)
+            Phi, yp = Phis[k] @ Phi, Phis[k] @ yp + gs[k]
+        return self.leaving(Phi), self.leaving(yp)
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Maps(_MapCycle):
+    """Open-loop step maps ``y_{k+1} = Phi_k y_k + gQ_k + GD_k v`` (v held), per step k
+    (leading axis S): ``Phi`` (S, n, n), ``gQ`` (S, n), ``GD`` (S, n, n_a). ``out_q``
+    (S+1, N, n) maps y at each boundary to q, ``out_dq`` likewise to q'. ``Ssys`` (S, 2N, 2N)
+    and ``Ainv_D`` (S, 2N, n_a): the physical first-order system frozen at each control
+    subinterval's mid-angle; ``modes``: its complex modes where they were computed."""
+
+    subintervals: int
+    dt: float
+    Phi: np.ndarray
+    gQ: np.ndarray
+    GD: np.ndarray
+    out_q: np.ndarray
+    out_dq: np.ndarray
+    Ssys: np.ndarray
+    Ainv_D: np.ndarray
+    modes: ComplexModes | None = None
+
+    @property
+    def n_dof(self) -> int:
+        """Elastic degrees of freedom N."""
+        return self.out_q.shape[1]
+
+    @property
+    def n_inputs(self) -> int:
+        """Actuators n_a."""
+        return self.GD.shape[-1]
+
+    @property
+    def n_states(self) -> int:
+        """Dimension of the propagated state."""
+        return self.Phi.shape[-1]
+
+    def transitions(self):
+        """``(Phi, gQ)``."""
+        return self.Phi, self.gQ
+
+    def stepper(self, limit: float | None = None, loads: np.ndarray | None = None):
+        """``step(k, y) -> (y_next, stage states or None, v, held)`` (no control: `limit`
+        unused; `loads` need the factored steps)."""
+        zero = np.zeros(self.n_inputs)
+        dense = self.sample_step is not None
+
+        def step(k, y):
+            st = self.stage[k] @ y + self.stage_g[k] if dense else None
+            return self.Phi[k] @ y + self.gQ[k], st, zero, False
+        return step
+
+
+@dataclass(frozen=True, kw_only=True)
+class MapOpenLoop(_Maps):
+    """Explicit step maps of the full path (physical state ``x = {q', q}``), open loop.
+
+    ``scheme`` "paper": the matrices frozen at each subinterval's mid-angle, the affine system
+    propagated exactly by the augmented matrix exponential, responses at the boundaries;
+    "radau": the Radau IIA step maps with dense output (``stage`` (S, 2, n, n), ``stage_g``
+    (S, 2, n), ``stage_G`` (S, 2, n, n_a) map the step start to the states at the first two
+    stages). The held-input discrete-time plant of the controller design."""
+
+    scheme: str = "paper"
+    stage: np.ndarray | None = None
+    stage_g: np.ndarray | None = None
+    stage_G: np.ndarray | None = None
+    sample_step: np.ndarray | None = None
+    sample_weights: np.ndarray | None = None
+
+    @property
+    def dense_periodic(self) -> bool:
+        """The periodic state from the dense monodromy matrix (the paper's scheme)."""
+        return self.scheme == "paper"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModalOpenLoop(_Maps):
+    """The paper's truncated modal path, open loop: the retained complex modes only (``y`` the
+    2 n_r complex modal coordinates), diagonal modal equations (24) propagated exactly, and at
+    each boundary k > 0 the re-projection ``project[k] = W_k A_k X_{k-1}`` onto subinterval
+    k's modes (``project[0]`` closes the cycle). Responses at the boundaries."""
+
+    project: np.ndarray
+    modes: ComplexModes
+    sample_step: None = None
+    sample_weights: None = None
+    #: The periodic state from the dense monodromy matrix (as the paper does).
+    dense_periodic = True
+
+    def initial_state(self, x0):
+        """The modal coordinates at angle 0 of the physical state `x0` (left eigenvectors)."""
+        n = self.n_states
+        if x0 is None:
+            return np.zeros(n, complex)
+        cm = self.modes
+        W0 = np.swapaxes(cm.Xl[0, :, :n] / cm.a[0, None, :n], 0, 1) @ cm.A[0]
+        return W0 @ x0
+
+    def physical_state(self, y0):
+        """The physical state at angle 0 of the modal coordinates `y0`."""
+        return (self.modes.X[0][:, : y0.shape[0]] @ y0).real
+
+    def entering(self, k, y):
+        """`y` re-projected onto step k's modes."""
+        return self.project[k] @ y
+
+    def leaving(self, y):
+        """`y` re-projected onto step 0's modes."""
+        return self.project[0] @ y
+
+
+@dataclass(frozen=True, kw_only=True)
+class _ClosedMaps(_ClosedLoop, _MapCycle):
+    """A map plant closed by ``v = Fy[k] y + v2[k]``: ``Phi_cl`` (S, n, n), ``g_cl`` (S, n) its
+    step maps (the law enters continuously, propagated exactly); ``stage_cl``, ``stage_g_cl``
+    the closed loop's stage maps (dense output); ``controller`` the modal controller designed
+    on the model, None for given gains."""
+
+    plant: _Maps
+    Phi_cl: np.ndarray
+    g_cl: np.ndarray
+    Fy: np.ndarray
+    v2: np.ndarray
+    controller: ModalController | None = None
+    stage_cl: np.ndarray | None = None
+    stage_g_cl: np.ndarray | None = None
+    steps_per_subinterval: int = 1
+
+    @property
+    def dense_periodic(self) -> bool:
+        """As the plant's."""
+        return self.plant.dense_periodic
+
+    def transitions(self):
+        """``(Phi_cl, g_cl)``."""
+        return self.Phi_cl, self.g_cl
+
+    def stepper(self, limit: float | None = None, loads: np.ndarray | None = None):
+        """``step(k, y) -> (y_next, stage states or None, v, held)`` saturating at `limit`."""
+        p, hold = self.plant, {"v": None}
+        dense = p.sample_step is not None
+
+        def step(k, y):
+            v, held = self._held(k, y, limit, hold)
+            if held:
+                y_new = p.Phi[k] @ y + p.gQ[k] + p.GD[k] @ v
+                st = p.stage[k] @ y + p.stage_g[k] + p.stage_G[k] @ v if dense else None
+            else:
+                y_new = self.Phi_cl[k] @ y + self.g_cl[k]
+                st = self.stage_cl[k] @ y + self.stage_g_cl[k] if dense else None
+            return y_new, st, v, held
+        return step
+
+
+@dataclass(frozen=True, kw_only=True)
+class MapClosedLoop(_ClosedMaps):
+    """:class:`MapOpenLoop` (``plant``) closed by the control law (designed or given gains on
+    the physical state)."""
+
+    plant: MapOpenLoop
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModalClosedLoop(_ClosedMaps):
+    """:class:`ModalOpenLoop` (``plant``) closed by the modal controller ``v = F z_c + v2``."""
+
+    plant: ModalOpenLoop
+
+
+#: Every propagator type :func:`precompute` returns.
+Propagator = FactoredOpenLoop | FactoredClosedLoop | MapOpenLoop | MapClosedLoop | ModalOpenLoop | ModalClosedLoop
 
 
 def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
@@ -144,8 +494,8 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
                resolution_deg: float = OUTPUT_RESOLUTION_DEG,
                design: tuple | None = None,
                explicit_maps: bool = False,
-               crank_speed: float | None = None) -> CyclePropagators | FactoredCycle:
-    """Build the step maps of one crank cycle (see :class:`CyclePropagators`).
+               crank_speed: float | None = None) -> Propagator:
+    """Build the propagator of one crank cycle.
 
     ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
     ``v = Fx[k] x + v2[k]`` (arrays (S, n_a, 2N) and (S, n_a)) instead of designing one on
@@ -172,9 +522,10 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
 
     Returns
     -------
-    CyclePropagators or FactoredCycle
-        The uncontrolled full path with the Radau scheme and sparse damping (``none``,
-        ``stiffness``) gets the factored steps; everything else explicit step maps.
+    FactoredOpenLoop, FactoredClosedLoop, MapOpenLoop, MapClosedLoop, ModalOpenLoop or ModalClosedLoop
+        One type per loop and path: the full path with the Radau scheme and sparse damping
+        (``none``, ``stiffness``), open or closed by given `gains`, gets the factored steps;
+        every other full-path case explicit step maps; the modal path its modal maps.
     """
     cfg = model.cfg
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
@@ -207,7 +558,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         if Fy.shape != (S * m, prop.n_inputs, 2 * model.n_dof) or v2.shape != (S * m, prop.n_inputs):
             raise InputError(f"gains must be (S, n_a, 2N) and (S, n_a) with S = {S}, got {Fy.shape[1:]} "
                              f"and {v2.shape[1:]} per step", "gains")
-        return replace(prop, feedback=prop.steps.feedback(Fy, v2), Fy=Fy, v2=v2, steps_per_subinterval=m)
+        return prop.closed(Fy, v2, m)
     dt = 2 * np.pi / w / S
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     sys_mid = assemble(model, mid, w)
@@ -230,7 +581,6 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
             Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
         if scheme == "radau":
             return _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w)
-        Phi_cl = g_cl = None
         with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
             open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
             if control:
@@ -238,76 +588,35 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
                 Phi_cl, g = closed.result()
                 g_cl = g[:, :, 0]
             Phi, G = open_loop.result()
-        gQ, GD = G[:, :, 0], G[:, :, 1:]
         out_q, out_dq = _physical_outputs(N, S)
-        project = None
-    else:
-        if np.any(cm.n_pairs < nr):
-            raise NumericalError(f"fewer than {nr} underdamped modes at some crank angle: "
-                                 "the modal path retains pairs only")
-        r = slice(0, 2 * nr)
-        lam = cm.lam[:, r]
-        Pi, wv = cm.Pi[:, r, :], cm.w[:, r]
-        L = lam[:, :, None] * np.eye(2 * nr)
-        Phi, G = _augmented_expm(L, np.concatenate([wv[..., None], Pi], axis=2), dt)
-        gQ, GD = G[:, :, 0], G[:, :, 1:]
-        Phi_cl = g_cl = Fy = v2 = None
-        if control:
-            Fy = np.zeros((S, Pi.shape[2], 2 * nr), complex)
-            Fy[:, :, : 2 * nc] = ctrl.F
-            v2 = ctrl.v2
-            Phi_cl, g = _augmented_expm(L + Pi @ Fy, (wv + np.einsum("sra,sa->sr", Pi, v2))[..., None], dt)
-            g_cl = g[:, :, 0]
-        # boundary k is the end of subinterval k-1 and the start of subinterval k:
-        # re-project the state of subinterval k-1's modes onto subinterval k's modes.
-        Xr = cm.X[:, :, r]
-        Wr = np.swapaxes(cm.Xl[:, :, r] / cm.a[:, None, r], 1, 2) @ cm.A
-        project = Wr @ np.roll(Xr, 1, axis=0)     # project[k] = W_k A_k X_{k-1}
-        # outputs at boundaries use the modes of the subinterval that starts there
-        Xb = np.concatenate([Xr, Xr[:1]], axis=0)
-        out_q, out_dq = Xb[:, N:, :], Xb[:, :N, :]
-    return CyclePropagators(path, S, dt, Phi, gQ, GD, Phi_cl, g_cl, Fy, v2, project,
-                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D, scheme="paper" if path == "modal" else scheme)
-
-
-@dataclass(frozen=True)
-class FactoredCycle:
-    """Radau steps of one cycle as banded LU factors (no dense step maps).
-
-    The propagator of the full path with sparse (``none`` or ``stiffness``) damping, open
-    loop or closed by given gains (``feedback``: the held-gain law ``v = Fy[k] x + v2[k]``
-    in Woodbury form, :class:`~native_model.collocation.StateFeedback`; saturation as for
-    :class:`CyclePropagators`): a step costs one banded solve, so a cycle costs O(N).
-    Sampling as in :class:`CyclePropagators` (``sample_step``, ``sample_weights``).
-    """
-
-    subintervals: int
-    dt: float
-    steps: FactoredSteps
-    n_dof: int
-    n_inputs: int
-    sample_step: np.ndarray
-    sample_weights: np.ndarray
-    path: str = "full"
-    scheme: str = "radau"
-    steps_per_subinterval: int = 1
-    modes: None = None
-    controller: None = None
-    Phi_cl: None = None
-    feedback: StateFeedback | None = None
-    Fy: np.ndarray | None = None
-    v2: np.ndarray | None = None
-
-    @property
-    def samples_per_cycle(self) -> int:
-        """Response samples per crank cycle."""
-        return len(self.sample_step)
-
-    def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
-        """The state one cycle after `x` (``homogeneous``: without the load)."""
-        for k in range(self.subintervals):
-            x, _ = self.steps.advance(k, x, homogeneous=homogeneous, stages=False)
-        return x
+        plant = MapOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=out_q,
+                            out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm)
+        if not control:
+            return plant
+        return MapClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g_cl, Fy=Fy, v2=v2, controller=ctrl)
+    if np.any(cm.n_pairs < nr):
+        raise NumericalError(f"fewer than {nr} underdamped modes at some crank angle: "
+                             "the modal path retains pairs only")
+    r = slice(0, 2 * nr)
+    lam = cm.lam[:, r]
+    Pi, wv = cm.Pi[:, r, :], cm.w[:, r]
+    L = lam[:, :, None] * np.eye(2 * nr)
+    Phi, G = _augmented_expm(L, np.concatenate([wv[..., None], Pi], axis=2), dt)
+    # boundary k is the end of subinterval k-1 and the start of subinterval k:
+    # re-project the state of subinterval k-1's modes onto subinterval k's modes.
+    Xr = cm.X[:, :, r]
+    Wr = np.swapaxes(cm.Xl[:, :, r] / cm.a[:, None, r], 1, 2) @ cm.A
+    project = Wr @ np.roll(Xr, 1, axis=0)     # project[k] = W_k A_k X_{k-1}
+    # outputs at boundaries use the modes of the subinterval that starts there
+    Xb = np.concatenate([Xr, Xr[:1]], axis=0)
+    plant = ModalOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=Xb[:, N:, :],
+                          out_dq=Xb[:, :N, :], Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, project=project)
+    if not control:
+        return plant
+    Fy = np.zeros((S, Pi.shape[2], 2 * nr), complex)
+    Fy[:, :, : 2 * nc] = ctrl.F
+    Phi_cl, g = _augmented_expm(L + Pi @ Fy, (wv + np.einsum("sra,sa->sr", Pi, ctrl.v2))[..., None], dt)
+    return ModalClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g[:, :, 0], Fy=Fy, v2=ctrl.v2, controller=ctrl)
 
 
 def _sampling(n_steps: int, resolution_deg: float):
@@ -318,8 +627,8 @@ def _sampling(n_steps: int, resolution_deg: float):
     return k, lagrange_weights(np.clip(pos - k, 0.0, 1.0))
 
 
-def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w: float) -> FactoredCycle:
-    """:class:`FactoredCycle` of `model` with `n_steps` Radau steps per cycle at crank speed `w`."""
+def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w: float) -> FactoredOpenLoop:
+    """:class:`FactoredOpenLoop` of `model` with `n_steps` Radau steps per cycle at crank speed `w`."""
     cfg = model.cfg
     h = 2 * np.pi / w / n_steps
     N = model.n_dof
@@ -334,7 +643,8 @@ def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w:
     B = -st.actuator.dense(co["D_a"]).reshape(n_steps, 3, N, -1)
     steps = FactoredSteps.build(rows, st.matrix.indices, M, C, K, F, B, h)
     k, wts = _sampling(n_steps, resolution_deg)
-    return FactoredCycle(n_steps, h, steps, N, B.shape[-1], k, wts)
+    return FactoredOpenLoop(subintervals=n_steps, dt=h, steps=steps, n_dof=N, n_inputs=B.shape[-1],
+                            sample_step=k, sample_weights=wts)
 
 
 def _physical_outputs(N: int, steps: int):
@@ -356,19 +666,18 @@ def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv
     F = st.P.reshape(shp + (N,))
     B = -st.D_a.reshape(shp + (N, -1))
     op = radau_maps(M, C, K, F, B, h)
-    Phi_cl = g_cl = stage_cl = stage_g_cl = None
-    if Fy is not None:
-        Fy, v2 = np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0)
-        BF = B @ Fy[:, None]                                  # (n_steps, 3, N, 2N)
-        cl = radau_maps(M, C - BF[..., :N], K - BF[..., N:], F + (B @ v2[:, None, :, None])[..., 0], B, h)
-        Phi_cl, g_cl, stage_cl, stage_g_cl = cl.Phi, cl.g, cl.stage, cl.stage_g
     k, wts = _sampling(n_steps, resolution_deg)
     out_q, out_dq = _physical_outputs(N, n_steps)
-    return CyclePropagators("full", n_steps, h, op.Phi, op.g, op.G, Phi_cl, g_cl, Fy, v2, None,
-                            out_q, out_dq, cm, ctrl, Ssys, Ainv_D, scheme="radau",
-                            steps_per_subinterval=m, stage=op.stage, stage_g=op.stage_g,
-                            stage_G=op.stage_G, stage_cl=stage_cl, stage_g_cl=stage_g_cl,
-                            sample_step=k, sample_weights=wts)
+    plant = MapOpenLoop(subintervals=n_steps, dt=h, Phi=op.Phi, gQ=op.g, GD=op.G, out_q=out_q, out_dq=out_dq,
+                        Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, scheme="radau", stage=op.stage, stage_g=op.stage_g,
+                        stage_G=op.stage_G, sample_step=k, sample_weights=wts)
+    if Fy is None:
+        return plant
+    Fy, v2 = np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0)
+    BF = B @ Fy[:, None]                                  # (n_steps, 3, N, 2N)
+    cl = radau_maps(M, C - BF[..., :N], K - BF[..., N:], F + (B @ v2[:, None, :, None])[..., 0], B, h)
+    return MapClosedLoop(plant=plant, Phi_cl=cl.Phi, g_cl=cl.g, Fy=Fy, v2=v2, controller=ctrl,
+                         stage_cl=cl.stage, stage_g_cl=cl.stage_g, steps_per_subinterval=m)
 
 
 @dataclass(frozen=True)
@@ -389,98 +698,27 @@ class Response:
     stage_q: np.ndarray | None = None
 
 
-def _map_step(prop: CyclePropagators, limit: float | None, dense: bool):
-    """``step(k, y) -> (y_next, stage states or None, v, held)`` of explicit step maps.
-
-    Saturation is decided at the start of each gain subinterval (every
-    ``steps_per_subinterval`` steps) and the clipped voltage held over the whole subinterval,
-    so the saturating law does not change with the step.
-    """
-    controlled = prop.Phi_cl is not None
-    na = prop.GD.shape[-1]
-    m = prop.steps_per_subinterval
-    hold = {"v": None}
-
-    def step(k, y):
-        held, v = False, np.zeros(na)
-        if controlled:
-            if k % m == 0:
-                v = (prop.Fy[k] @ y).real + prop.v2[k]
-                hold["v"] = (np.clip(v, -limit, limit)
-                             if limit is not None and np.max(np.abs(v)) > limit else None)
-            held = hold["v"] is not None
-            v = hold["v"] if held else (prop.Fy[k] @ y).real + prop.v2[k]
-        closed = controlled and not held
-        if closed:
-            y_new = prop.Phi_cl[k] @ y + prop.g_cl[k]
-        else:
-            y_new = prop.Phi[k] @ y + prop.gQ[k] + prop.GD[k] @ v
-        st = None
-        if dense:
-            st = (prop.stage_cl[k] @ y + prop.stage_g_cl[k] if closed
-                  else prop.stage[k] @ y + prop.stage_g[k] + prop.stage_G[k] @ v)
-        return y_new, st, v, held
-    return step
-
-
-def _factored_step(prop: FactoredCycle, limit: float | None, loads: np.ndarray | None = None):
-    """``step(k, y)`` of :func:`_map_step` for the factored steps (open or closed loop), with
-    extra stage forces ``loads[k]`` (3N) if given."""
-    fb, steps = prop.feedback, prop.steps
-    if fb is None:
-        zero = np.zeros(prop.n_inputs)
-
-        def open_step(k, y):
-            y_new, st = steps.advance(k, y, load=None if loads is None else loads[k])
-            return y_new, st, zero, False
-        return open_step
-    m = prop.steps_per_subinterval
-    hold = {"v": None}
-
-    def step(k, y):
-        v = prop.Fy[k] @ y + prop.v2[k]
-        if k % m == 0:
-            hold["v"] = (np.clip(v, -limit, limit)
-                         if limit is not None and np.max(np.abs(v)) > limit else None)
-        load = None if loads is None else loads[k]
-        if hold["v"] is not None:
-            y_new, st = steps.advance(k, y, v=hold["v"], load=load)
-            return y_new, st, hold["v"], True
-        y_new, st = steps.advance(k, y, feedback=fb, load=load)
-        return y_new, st, v, False
-    return step
-
-
-def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | None = None,
+def march(prop: Propagator, cycles: int, limit: float | None = None,
           y0: np.ndarray | None = None, progress=None, loads: np.ndarray | None = None,
           stages: bool = False) -> Response:
     """March `cycles` crank cycles from state `y0` (default zero elastic state at angle 0).
 
     `y0` is the physical state ``{q', q}`` (both paths); the modal path projects it onto
-    the retained modes of subinterval 0. Factored steps only: `loads` (S, 3N) are extra
+    the retained modes of subinterval 0. A closed loop saturates at `limit` (the clipped
+    voltage held over the control subinterval). Factored steps only: `loads` (S, 3N) are extra
     forces at the stages of each step of a cycle (stage-major), repeated every cycle;
     `stages` records the stage displacements (``Response.stage_q``).
     """
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = prop.subintervals
-    factored = isinstance(prop, FactoredCycle)
+    factored = isinstance(prop, FactoredOpenLoop | FactoredClosedLoop)
     if (loads is not None or stages) and not factored:
         raise InputError("stage loads and stage outputs need the factored Radau steps", "loads")
-    modal = prop.path == "modal"
-    N = prop.n_dof if factored else prop.out_q.shape[1]
-    na = prop.n_inputs if factored else prop.GD.shape[-1]
-    n = 2 * N if factored else prop.Phi.shape[-1]
-    if y0 is None:
-        y = np.zeros(n, complex if modal else float)
-    elif modal:
-        cm = prop.modes
-        W0 = (np.swapaxes(cm.Xl[0, :, :n] / cm.a[0, None, :n], 0, 1) @ cm.A[0])
-        y = W0 @ y0
-    else:
-        y = np.asarray(y0, float).copy()
+    N, na = prop.n_dof, prop.n_inputs
+    y = prop.initial_state(y0)
     dense = prop.sample_step is not None
-    step = _factored_step(prop, limit, loads) if factored else _map_step(prop, limit, dense)
+    step = prop.stepper(limit, loads)
     stage_q = np.empty((cycles * S, 3, N)) if stages else None
     per = prop.samples_per_cycle
     if dense:  # samples of each step: first sample index within the cycle, count
@@ -490,18 +728,18 @@ def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | No
     qs, dqs = np.empty((total + 1, N)), np.empty((total + 1, N))
     vs = np.zeros((total + 1, na))
     sat = np.zeros(total + 1, bool)
-    controlled = getattr(prop, "Phi_cl", None) is not None or getattr(prop, "feedback", None) is not None
+    controlled = prop.controlled
     for c in range(cycles):
         for k in range(S):
             i = c * S + k
-            if modal and i > 0:
-                y = prop.project[k] @ y
+            if i > 0:
+                y = prop.entering(k, y)
             y_new, st, v, held = step(k, y)
             if stages:
                 stage_q[i] = st[0][N:], st[1][N:], y_new[N:]
             if not dense:
-                qs[i] = (prop.out_q[k] @ y).real
-                dqs[i] = (prop.out_dq[k] @ y).real
+                qs[i] = (prop.open_loop.out_q[k] @ y).real
+                dqs[i] = (prop.open_loop.out_dq[k] @ y).real
                 vs[i], sat[i] = v, held
             elif count[k]:
                 j = c * per + first[k] + np.arange(count[k])
@@ -514,13 +752,12 @@ def march(prop: CyclePropagators | FactoredCycle, cycles: int, limit: float | No
                 raise NumericalError(f"state became non-finite at step {i}")
         if progress is not None:
             progress.update(1)
-    if modal:
-        y = prop.project[0] @ y
+    y = prop.leaving(y)
     if factored:
         qs[total], dqs[total] = y[N:], y[:N]
     else:
-        qs[total] = (prop.out_q[S] @ y).real
-        dqs[total] = (prop.out_dq[S] @ y).real
+        qs[total] = (prop.open_loop.out_q[S] @ y).real
+        dqs[total] = (prop.open_loop.out_dq[S] @ y).real
     if controlled:
         vs[total] = (prop.Fy[0] @ y).real + prop.v2[0]
         if limit is not None:
@@ -544,30 +781,6 @@ class SteadyState:
     def floquet_max_abs(self) -> float:
         """Largest Floquet multiplier modulus (stable iff < 1)."""
         return float(np.max(np.abs(self.floquet)))
-
-
-def monodromy(prop: CyclePropagators | FactoredCycle, controlled: bool):
-    """One-cycle transition ``Phi`` and particular response ``y_p`` (from a zero start).
-
-    Dense; for a :class:`FactoredCycle` formed column by column (2N cycles: tests and small
-    meshes only, :func:`steady_state` does not need it).
-    """
-    if isinstance(prop, FactoredCycle):
-        n = 2 * prop.n_dof
-        Phi = np.stack([prop.cycle(e, homogeneous=True) for e in np.eye(n)], axis=1)
-        return Phi, prop.cycle(np.zeros(n))
-    Phis = prop.Phi_cl if controlled else prop.Phi
-    gs = prop.g_cl if controlled else prop.gQ
-    n = Phis.shape[-1]
-    Phi = np.eye(n, dtype=Phis.dtype)
-    yp = np.zeros(n, dtype=Phis.dtype)
-    for k in range(prop.subintervals):
-        if prop.project is not None and k > 0:
-            Phi, yp = prop.project[k] @ Phi, prop.project[k] @ yp
-        Phi, yp = Phis[k] @ Phi, Phis[k] @ yp + gs[k]
-    if prop.project is not None:
-        Phi, yp = prop.project[0] @ Phi, prop.project[0] @ yp
-    return Phi, yp
 
 
 #: Relative residual of the Newton-Krylov (GMRES) periodic solve: far below the time
@@ -642,58 +855,30 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
                          f"after {m} cycles")
 
 
-def steady_state(prop: CyclePropagators | FactoredCycle, controlled: bool = False) -> SteadyState:
+def steady_state(prop: Propagator) -> SteadyState:
     """Periodic steady state ``y0 = (I - Phi)^-1 y_p`` and the Floquet multipliers.
 
     The Radau scheme: by Newton-Krylov shooting (:func:`krylov_periodic`, one cycle of
     stepping per Krylov vector, no monodromy matrix) with the dominant multipliers as the Ritz
     values of the same Arnoldi basis. The paper's scheme (full and modal path): from the
-    dense monodromy matrix (all multipliers), as the paper does. The controlled steady state
-    is the unsaturated closed loop's.
+    dense monodromy matrix (all multipliers), as the paper does. A closed loop's steady state
+    is the unsaturated loop's; ``prop.open_loop`` gives the uncontrolled one.
     """
-    if controlled and prop.Phi_cl is None:
-        raise InputError("steady_state(controlled=True) needs propagators built with control")
-    dense = prop.path == "modal" or prop.scheme == "paper"
-    if dense:
-        Phi, yp = monodromy(prop, controlled)
+    if prop.dense_periodic:
+        Phi, yp = prop.monodromy()
         mu = np.linalg.eigvals(Phi)
     else:
-        if isinstance(prop, FactoredCycle):
-            def cycle(y, homogeneous=False):
-                return prop.cycle(y, homogeneous)
-        else:
-            def cycle(y, homogeneous=False):
-                return map_cycle(prop, y, controlled, homogeneous)
-        n = prop.Phi.shape[-1] if not isinstance(prop, FactoredCycle) else 2 * prop.n_dof
-        y0, mu, _ = krylov_periodic(lambda y: cycle(y, True), cycle(np.zeros(n)))
+        y0, mu, _ = krylov_periodic(lambda y: prop.cycle(y, True), prop.cycle(np.zeros(prop.n_states)))
     if np.max(np.abs(mu)) >= 1.0:
-        raise NumericalError(f"the {'closed' if controlled else 'open'} loop is unstable: "
+        raise NumericalError(f"the {'closed' if prop.controlled else 'open'} loop is unstable: "
                              f"largest Floquet multiplier |mu| = {np.max(np.abs(mu)):.6f}")
-    if dense:
+    if prop.dense_periodic:
         y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
-    resp = _one_cycle_from(prop, y0, controlled)
+    resp = march(prop, 1, None, y0=prop.physical_state(y0))
     return SteadyState(y0, mu, resp)
 
 
-def _one_cycle_from(prop, y0, controlled):
-    """One cycle from state y0 of the propagated kind (physical or modal), no saturation."""
-    if prop.path == "full":
-        p = prop if controlled else without_control(prop)
-        return march(p, 1, None, y0=y0)
-    # modal: y0 is already modal at subinterval 0; reconstruct the physical state there
-    x0 = (prop.modes.X[0][:, : y0.shape[0]] @ y0).real
-    p = prop if controlled else without_control(prop)
-    return march(p, 1, None, y0=x0)
-
-
-def without_control(prop: CyclePropagators | FactoredCycle):
-    """The same propagators with the control law removed (the open loop)."""
-    if isinstance(prop, FactoredCycle):
-        return replace(prop, feedback=None, Fy=None, v2=None)
-    return replace(prop, Phi_cl=None, g_cl=None, Fy=None, v2=None)
-
-
-def closed_loop_poles(prop: CyclePropagators) -> np.ndarray:
+def closed_loop_poles(prop: MapClosedLoop | ModalClosedLoop) -> np.ndarray:
     """Closed-loop poles of the propagated modes per subinterval, ordered like the open-loop
     modes, (S, 2 n_r).
 
@@ -704,10 +889,10 @@ def closed_loop_poles(prop: CyclePropagators) -> np.ndarray:
     of ``Lambda_c + Pi_c F`` (the controller's) and the open-loop eigenvalues of all other
     modes; no full eigen-decomposition is needed (the test compares with one).
     """
-    if prop.controller is None:
-        raise InputError("closed_loop_poles needs propagators built with control")
-    ctrl = prop.controller
-    out = prop.modes.lam.copy()
+    ctrl = getattr(prop, "controller", None)
+    if ctrl is None:
+        raise InputError("closed_loop_poles needs propagators with a designed controller")
+    out = prop.plant.modes.lam.copy()
     for k in range(out.shape[0]):
         r, col = linear_sum_assignment(np.abs(ctrl.open_poles[k][:, None] - ctrl.closed_poles[k][None, :]))
         out[k, r] = ctrl.closed_poles[k, col]
@@ -719,17 +904,19 @@ def closed_loop_poles(prop: CyclePropagators) -> np.ndarray:
 SPECTRUM_EVERY = 10
 
 
-def min_uncontrolled_damping(prop: CyclePropagators, every: int = SPECTRUM_EVERY) -> float:
+def min_uncontrolled_damping(prop: MapClosedLoop | ModalClosedLoop, every: int = SPECTRUM_EVERY) -> float:
     """Smallest damping ratio of any mode but the controlled ones under control.
 
     By the block-triangular structure (:func:`closed_loop_poles`) those are open-loop
     eigenvalues: taken from the full open-loop spectrum at every `every`-th subinterval
     (eigenvalues only), less the controlled modes' (matched by eigenvalue)."""
-    if prop.controller is None:
-        raise InputError("min_uncontrolled_damping needs propagators built with control")
-    idx = np.arange(0, prop.Ssys.shape[0], max(1, int(every)))
-    lam = np.linalg.eigvals(prop.Ssys[idx])
-    ctl = prop.controller.open_poles[idx]
+    ctrl = getattr(prop, "controller", None)
+    if ctrl is None:
+        raise InputError("min_uncontrolled_damping needs propagators with a designed controller")
+    Ssys = prop.plant.Ssys
+    idx = np.arange(0, Ssys.shape[0], max(1, int(every)))
+    lam = np.linalg.eigvals(Ssys[idx])
+    ctl = ctrl.open_poles[idx]
     out = np.inf
     for k in range(len(idx)):
         _, col = linear_sum_assignment(np.abs(ctl[k][:, None] - lam[k][None, :]))

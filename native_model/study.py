@@ -25,7 +25,9 @@ from native_model.geometric import FIXED_POINT_TOL, dynamic_march, dynamic_stead
 from native_model.parameters import Config
 from native_model.simulation import (
     SCHEMES,
-    CyclePropagators,
+    MapClosedLoop,
+    ModalClosedLoop,
+    Propagator,
     Response,
     closed_loop_poles,
     coupler_midpoint_operator,
@@ -33,7 +35,6 @@ from native_model.simulation import (
     min_uncontrolled_damping,
     precompute,
     steady_state,
-    without_control,
 )
 
 
@@ -69,7 +70,7 @@ def _per_actuator(cfg: Config, v: np.ndarray) -> dict:
     return {p.link: float(np.max(np.abs(v[:, i]))) for i, p in enumerate(cfg.actuators)}
 
 
-def _control_metrics(cfg: Config, prop: CyclePropagators, resp: Response, ss_v: np.ndarray) -> dict:
+def _control_metrics(cfg: Config, prop: MapClosedLoop | ModalClosedLoop, resp: Response, ss_v: np.ndarray) -> dict:
     limit = cfg.control.actuator_limit_V
     nc, nr = cfg.control.controlled_modes, cfg.control.retained_modes
     zc = prop.controller.achieved_damping
@@ -97,7 +98,7 @@ STEADY_CHANGE = 1e-4
 STEADY_MAX_CYCLES = 200
 
 
-def saturated_steady_cycle(prop: CyclePropagators, resp: Response, Cmid: np.ndarray,
+def saturated_steady_cycle(prop: Propagator, resp: Response, Cmid: np.ndarray,
                            limit: float) -> tuple[np.ndarray, int]:
     """March a saturating closed loop on from the end of `resp` until one cycle repeats the
     previous one (to :data:`STEADY_CHANGE` of its peak); return that cycle's coupler
@@ -158,7 +159,7 @@ def _outputs(model: LinkageModel, cfg: Config, per: int):
 def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
     """March from rest (saturating if controlled); the steady cycle is added by :func:`_with_steady`."""
     limit = cfg.control.actuator_limit_V
-    p = prop if on else without_control(prop)
+    p = prop if on else prop.open_loop
     return _sampled(model, cfg, p, march(p, cycles, limit if on else None))
 
 
@@ -203,9 +204,9 @@ def _dynamic_case(model, cfg, cycles: int, path: str, subintervals: int | None, 
     return fine, est, record
 
 
-def _with_steady(model, cfg, run: _Run, on: bool) -> _Run:
+def _with_steady(model, cfg, run: _Run) -> _Run:
     """`run` with its (unsaturated) periodic steady state and that cycle's coupler midpoint."""
-    ss = steady_state(run.prop, controlled=on)
+    ss = steady_state(run.prop)
     per = run.prop.samples_per_cycle
     Cmid = _outputs(model, cfg, per)[0]
     smid = np.einsum("nij,nj->ni", Cmid[np.arange(per + 1) % per], ss.response.q)
@@ -250,7 +251,7 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
 
     first = build(0)
     if radau and on:
-        design = (first.modes, first.controller)
+        design = (first.plant.modes, first.controller)
     coarse = _run_case(model, cfg, first, on, cycles)
     levels = (AUTO_MAX_CONTROLLED_DOUBLINGS if on else AUTO_MAX_DOUBLINGS) if adaptive else 1
     for level in range(1, levels + 1):
@@ -258,7 +259,7 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
         if level == levels or _difference(fine, coarse, on)["transient"] <= tolerance:
             break
         coarse = fine
-    fine, coarse = _with_steady(model, cfg, fine, on), _with_steady(model, cfg, coarse, on)
+    fine, coarse = _with_steady(model, cfg, fine), _with_steady(model, cfg, coarse)
     est = _difference(fine, coarse, on)
     est["meets_tolerance"] = bool(max(est.values()) <= tolerance)
     return fine, est

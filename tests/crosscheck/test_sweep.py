@@ -35,7 +35,7 @@ from crosscheck.sweep import (
 )
 from native_model.errors import InputError
 from native_model.parameters import with_overrides
-from native_model.simulation import CyclePropagators, monodromy
+from native_model.simulation import MapOpenLoop
 from native_model.study import run_study
 
 
@@ -367,9 +367,9 @@ def _mathieu_point(omega0, eps, zeta, S):
         A[:, 1, 0] = -omega0**2 * (1 + eps * np.cos(W * t))
         A[:, 1, 1] = -2 * zeta * omega0
         Phi = scipy.linalg.expm(A * dt)
-        prop = CyclePropagators("full", S, dt, Phi, np.zeros((S, 2)), np.zeros((S, 2, 0)), None, None, None, None,
-                                None, None, None, None, None, None, None)
-        P, _ = monodromy(prop, False)
+        prop = MapOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=np.zeros((S, 2)), GD=np.zeros((S, 2, 0)),
+                           out_q=None, out_dq=None, Ssys=A, Ainv_D=np.zeros((S, 2, 0)))
+        P, _ = prop.monodromy()
         rec["native"] = {"uncontrolled": {"floquet_max_abs": float(np.max(np.abs(np.linalg.eigvals(P))))}}
     return compute
 

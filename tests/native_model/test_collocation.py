@@ -13,10 +13,9 @@ from native_model.assembly import assemble, build_model
 from native_model.collocation import RADAU_C, RADAU_ORDER, lagrange_weights, radau_maps
 from native_model.parameters import with_overrides
 from native_model.simulation import (
-    FactoredCycle,
+    FactoredOpenLoop,
     coupler_midpoint_operator,
     march,
-    monodromy,
     precompute,
     steady_state,
 )
@@ -115,7 +114,7 @@ def test_march_from_rest_reaches_the_periodic_solution(stiff_cfg):
     vs. GMRES shooting) to 1e-8 of the peak."""
     model = build_model(stiff_cfg)
     p = precompute(model, 90)
-    assert isinstance(p, FactoredCycle)
+    assert isinstance(p, FactoredOpenLoop)
     ss = steady_state(p)
     n = int(np.ceil(np.log(1e-9) / np.log(ss.floquet_max_abs)))
     r = march(p, n)
@@ -129,7 +128,7 @@ def test_shooting_multipliers_and_state_match_dense_monodromy(stiff_cfg):
     model = build_model(stiff_cfg)
     p = precompute(model, 45)
     ss = steady_state(p)
-    Phi, yp = monodromy(p, False)
+    Phi, yp = p.monodromy()
     mu = np.linalg.eigvals(Phi)
     assert ss.floquet_max_abs == pytest.approx(np.max(np.abs(mu)), rel=1e-6)
     assert np.allclose(Phi @ ss.y0 + yp, ss.y0, rtol=0, atol=1e-8 * np.abs(ss.y0).max())
@@ -140,7 +139,7 @@ def test_factored_and_explicit_maps_agree(stiff_cfg):
     steady cycle to 1e-8 (round-off of the stiff stage systems, measured 1e-10)."""
     model = build_model(stiff_cfg)
     a = steady_state(precompute(model, 60))
-    b = steady_state(precompute(model, 60, control=True), controlled=False)
+    b = steady_state(precompute(model, 60, control=True).open_loop)
     assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-8 * np.abs(b.response.q).max())
 
 

@@ -9,7 +9,7 @@ from crosscheck import cli
 from native_model import geometric as gs
 from native_model.errors import InputError
 from native_model.parameters import default_config_path, with_overrides
-from native_model.simulation import march, monodromy, without_control
+from native_model.simulation import march
 from native_model.study import _outputs, run_study
 
 #: Subintervals per cycle (the default; the study's step-doubling estimate also runs S/2 =
@@ -22,9 +22,9 @@ def _one_more_iteration(model, strains_q, prop, corr, ang):
     """Strains of the periodic cycle whose held force uses `strains_q` = (q, strains)."""
     q, strains = strains_q
     p = corr.applied(prop, q, strains)
-    Phi, yp = monodromy(p, False)
+    Phi, yp = p.monodromy()
     y0 = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
-    r = march(without_control(p), 1, None, y0=y0)
+    r = march(p, 1, None, y0=y0)
     return gs.element_strains(gs._base(model), r.q, ang), r
 
 
@@ -62,8 +62,8 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
         < 1e-5 * peak
 
     start = qs.strains[np.arange(ang.size) % qs.strains.shape[0]]
-    Phi, yp = monodromy(prop, False)
-    q0 = march(without_control(prop), 1, None, y0=np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)).q
+    Phi, yp = prop.monodromy()
+    q0 = march(prop, 1, None, y0=np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)).q
     moved, _ = _one_more_iteration(model, (q0, start), prop, corr, ang)
     assert gs._relative_change(moved, start) > 100 * gs.FIXED_POINT_TOL
 

@@ -58,7 +58,7 @@ def test_marched_response_converges_to_monodromy_steady_state(prop_full):
     """|mu|max^cycles decays below 1e-10 after enough cycles: the march equals the steady cycle
     to 1e-9 of its peak (remaining transient |mu|^n times a start offset of a few peaks;
     measured 9e-11)."""
-    p = replace(prop_full, Phi_cl=None, g_cl=None, Fy=None, v2=None)
+    p = prop_full.open_loop
     ss = steady_state(p)
     n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
     r = march(p, n)
@@ -74,13 +74,13 @@ def test_marched_closed_loop_converges_to_its_monodromy_steady_state(prop_full):
     steady one to 1e-9 of its peak (the remaining transient is |mu|^n < 1e-10 times the
     start's offset from the cycle, a few peaks; measured 1.6e-11). The closed loop is also more damped
     than the open loop (smaller largest Floquet multiplier)."""
-    ss = steady_state(prop_full, controlled=True)
+    ss = steady_state(prop_full)
     n = int(np.ceil(np.log(1e-10) / np.log(ss.floquet_max_abs))) + 1
     r = march(prop_full, n)  # no limit: the unsaturated loop
     S = prop_full.samples_per_cycle
     peak = np.abs(ss.response.q).max()
     assert np.max(np.abs(r.q[-S - 1:] - ss.response.q)) <= 1e-9 * peak
-    assert ss.floquet_max_abs < steady_state(replace(prop_full, Phi_cl=None)).floquet_max_abs
+    assert ss.floquet_max_abs < steady_state(prop_full.open_loop).floquet_max_abs
 
 
 def test_saturated_steps_apply_exactly_the_clipped_feedback(prop_full, paper_cfg):
@@ -102,7 +102,7 @@ def test_saturated_steps_apply_exactly_the_clipped_feedback(prop_full, paper_cfg
         if r.saturated[k]:
             assert np.max(np.abs(v)) > lim
             np.testing.assert_allclose(r.voltages[k], np.clip(v, -lim, lim), rtol=1e-12, atol=1e-9)
-            step = p.Phi[k] @ y[k] + p.gQ[k] + p.GD[k] @ np.clip(v, -lim, lim)
+            step = p.plant.Phi[k] @ y[k] + p.plant.gQ[k] + p.plant.GD[k] @ np.clip(v, -lim, lim)
         else:
             assert np.max(np.abs(v)) <= lim
             np.testing.assert_allclose(r.voltages[k], v, rtol=1e-12, atol=1e-9)

@@ -93,7 +93,7 @@ def test_an_unstable_periodic_system_is_reported(monkeypatch, paper_cfg):
     monkeypatch.setattr(simulation, "assemble", lambda model, ang, omega, *a, **k: negative(ang, omega))
     prop = simulation.precompute(SimpleNamespace(cfg=paper_cfg, n_dof=N), 96, control=False,
                                  path="full", retained=1)
-    mu = np.max(np.abs(np.linalg.eigvals(simulation.monodromy(prop, False)[0])))
+    mu = np.max(np.abs(np.linalg.eigvals(prop.monodromy()[0])))
     assert 1.0 < mu < 2.0
     with pytest.raises(NumericalError, match="unstable"):
         simulation.steady_state(prop)
