@@ -23,11 +23,13 @@ Modal matrices (eq. 24-25): ``Lambda = diag(lambda)``, ``Pi = [chi'_r / a_r]^T D
 
 from __future__ import annotations
 
+import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 from scipy.optimize import linear_sum_assignment
 
 from native_model.assembly import LinkageModel, System, assemble
@@ -243,7 +245,7 @@ ANCHOR_EVERY = 30
 #: Two-sided Rayleigh-quotient iterations per angle at most (cubically convergent: from the
 #: previous angle's pair two reach round-off).
 RQI_MAX_ITER = 4
-#: Backward error of a continued pair (:func:`_backward_error`, right and left) at which the
+#: Backward error of a continued pair (:func:`_backward_error_at`, right and left) at which the
 #: iteration stops: the rounding floor on the paper mesh (median 3e-14 .. 5e-13 by mode, up to
 #: 2.4e-12 for the lowest modes, whose own forces are small against the axial stiffness); two
 #: iterations reach it at the median angle, the 99th percentile needs three.
@@ -268,53 +270,97 @@ JUNCTION_RTOL = 1e-9
 CONTINUE_FRACTION = 4
 
 
-def _predicted(prev, prev2):
-    """Start of the next continuation step, ``(lam, phi, psi)``: linear extrapolation of the
-    last two angles' pairs (vectors phase-aligned first), or the last one's."""
-    if prev2 is None:
-        return prev
-    out = [2.0 * prev[0] - prev2[0]]
-    for v, v2 in zip(prev[1:], prev2[1:]):
-        ph = np.einsum("...i,...i->...", np.conj(v2), v)
-        out.append(2.0 * v - v2 * (ph / np.abs(ph))[..., None])
+#: Order of the polynomial extrapolation that starts each continuation step from the last
+#: ``PREDICT_ORDER + 1`` angles (fewer at the start of a chain).
+PREDICT_ORDER = 3
+
+
+def _predicted(history):
+    """Start of the next continuation step, ``(lam, phi, psi)``: polynomial extrapolation
+    (order up to :data:`PREDICT_ORDER`) of the pairs of the last angles `history` (oldest
+    first; vectors phase-aligned to the last angle's first)."""
+    p = min(len(history) - 1, PREDICT_ORDER)
+    w = [(-1) ** k * math.comb(p + 1, k + 1) for k in range(p + 1)]    # newest first
+    past = history[::-1][:p + 1]
+    out = [sum(wk * h[0] for wk, h in zip(w, past))]
+    for j in (1, 2):
+        last = past[0][j]
+        acc = w[0] * last
+        for wk, h in zip(w[1:], past[1:]):
+            ph = np.einsum("...i,...i->...", np.conj(h[j]), last)
+            acc = acc + wk * h[j] * (ph / np.abs(ph))[..., None]
+        out.append(acc)
     return tuple(out)
 
 
-def _apply(G, x, left: bool = False):
-    """``G x`` (``x^T G`` with `left`) per entry for real ``G`` (m, N, N) and complex ``x``
-    (m, N), in real arithmetic."""
-    xs = np.stack([x.real, x.imag], axis=2)
-    out = np.swapaxes(G, 1, 2) @ xs if left else G @ xs
-    return out[..., 0] + 1j * out[..., 1]
+def _times(G, v, left: bool = False):
+    """``G v`` (``v^T G`` with `left`) for real ``G`` (m, N, N) and each of the complex vectors
+    ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, N)."""
+    Gt = G if left else np.swapaxes(G, 1, 2)
+    return (v.real @ Gt) + 1j * (v.imag @ Gt)
 
 
-def _backward_error(M, C, K, lam, phi, left: bool = False):
-    """``||Q(lambda) phi|| / (|lambda|^2 ||M phi|| + |lambda| ||C phi|| + ||K phi||)``: the
-    residual on the scale of the mode's own inertia, damping and stiffness forces (a scale of
-    the matrix norms would be the axial modes', 1e5 times a low mode's, and blind to its error)."""
-    Mp, Cp, Kp = (_apply(G, phi, left) for G in (M, C, K))
-    s = lam[:, None]
-    a = np.abs(lam)
-    return np.linalg.norm(s * s * Mp + s * Cp + Kp, axis=-1) / (
-        a**2 * np.linalg.norm(Mp, axis=-1) + a * np.linalg.norm(Cp, axis=-1) + np.linalg.norm(Kp, axis=-1))
+def _pencil(G, lam):
+    """``Q(lambda) = lambda^2 M + lambda C + K`` at the shifts `lam` (m, r) of each entry of
+    ``G = [M, C, K]`` stacked on the last axis, (m, N N, 3), in one real product: (m, r, N, N)."""
+    m, r = lam.shape
+    N = int(round(np.sqrt(G.shape[1])))
+    coef = np.stack([lam * lam, lam, np.ones_like(lam)], axis=-1)
+    return (G[:, None] @ np.stack([coef.real, coef.imag], axis=-1)).view(complex).reshape(m, r, N, N)
 
 
-def _inverse_step(Q, Ma, Ca, sg, v, left: bool):
-    """One shift-invert step ``x = Q^-1 Q' v`` (transposed with `left`), normalised, with the
-    backward error of ``(sigma, x)``: since ``Q x = Q' v / |x|`` exactly, the residual costs no
-    product with ``Q``. Returns ``(x, M x, C x, eta)``."""
-    Qpv = 2.0 * sg[:, None] * _apply(Ma, v, left) + _apply(Ca, v, left)
-    x = np.linalg.solve(np.swapaxes(Q, 1, 2) if left else Q, Qpv[..., None])[..., 0]
-    nx = np.linalg.norm(x, axis=1)
-    x /= nx[:, None]
-    Mx, Cx = _apply(Ma, x, left), _apply(Ca, x, left)
-    Qx = Qpv / nx[:, None]
-    s = sg[:, None]
-    a = np.abs(sg)
+def _functional_shift(y, Mx, Cx, Qx, sg):
+    """The root ``d`` nearest 0 of the Rayleigh functional ``y^T Q(sigma + d) x = a d^2 + b d + c``,
+    from ``M x``, ``C x`` and ``Q(sigma) x`` (rows); in the form free of cancellation."""
+    a = np.einsum("mi,mi->m", y, Mx)
+    b = np.einsum("mi,mi->m", y, 2.0 * sg[:, None] * Mx + Cx)
+    c = np.einsum("mi,mi->m", y, Qx)
+    disc = np.sqrt(b * b - 4.0 * a * c)
+    return -2.0 * c / np.where(np.abs(b + disc) >= np.abs(b - disc), b + disc, b - disc)
+
+
+def _backward_error_at(mu, sg, Mx, Cx, Qx):
+    """Backward error of ``(mu, x)`` from ``M x``, ``C x`` and ``Q(sigma) x`` (rows):
+    ``||Q(mu) x|| / (|mu|^2 ||M x|| + |mu| ||C x|| + ||K x||)``, the residual on the scale of
+    the mode's own inertia, damping and stiffness forces (a scale of the matrix norms would be
+    the axial modes', 1e5 times a low mode's, and blind to its error). With
+    ``K x = Q(sigma) x - sigma^2 M x - sigma C x``,
+    ``Q(mu) x = Q(sigma) x + (mu - sigma) ((mu + sigma) M x + C x)``: no product with ``K``."""
+    m, s = mu[:, None], sg[:, None]
     Kx = Qx - s * s * Mx - s * Cx
-    eta = np.linalg.norm(Qx, axis=1) / (a**2 * np.linalg.norm(Mx, axis=1) + a * np.linalg.norm(Cx, axis=1)
-                                        + np.linalg.norm(Kx, axis=1))
-    return x, Mx, Cx, Qx, eta
+    res = Qx + (m - s) * ((m + s) * Mx + Cx)
+    a = np.abs(mu)
+    return np.linalg.norm(res, axis=1) / (a**2 * np.linalg.norm(Mx, axis=1) + a * np.linalg.norm(Cx, axis=1)
+                                          + np.linalg.norm(Kx, axis=1))
+
+
+_getrf, _getrs = scipy.linalg.lapack.zgetrf, scipy.linalg.lapack.zgetrs
+
+
+def _inverse_steps(Q, M, C, sg, phi, psi, act):
+    """One shift-invert step on the right and the left vectors of the entries `act` (mask
+    (m, r)) with one LU factorisation of each ``Q(sigma)`` (k, N, N): ``x = Q^-1 Q' phi``,
+    ``y = Q^-T Q'^T psi``, normalised. Returns ``x``, ``y`` (k, N), for each of them
+    ``(M x, C x, Q x)`` (``Q x = Q' phi / |x|`` exactly, no product), and which entries were
+    solved (not those whose ``Q`` is exactly singular, a shift on an eigenvalue: their
+    vectors are kept)."""
+    s = sg[:, None]
+    bx = 2.0 * s * _times(M, phi)[act] + _times(C, phi)[act]
+    by = 2.0 * s * _times(M, psi, True)[act] + _times(C, psi, True)[act]
+    x, y = phi[act], psi[act]                             # kept where Q is singular
+    ok = np.ones(len(sg), bool)
+    for i in range(len(sg)):
+        lu, piv, info = _getrf(Q[i].T, overwrite_a=True)   # LU of Q^T (Fortran order, no copy)
+        ok[i] = info == 0
+        if ok[i]:
+            x[i] = _getrs(lu, piv, bx[i], trans=1)[0]
+            y[i] = _getrs(lu, piv, by[i])[0]
+    nx, ny = np.linalg.norm(x, axis=1)[:, None], np.linalg.norm(y, axis=1)[:, None]
+    x, y = x / nx, y / ny
+    fx, fy = phi.copy(), psi.copy()
+    fx[act], fy[act] = x, y
+    return (x, y, (_times(M, fx)[act], _times(C, fx)[act], bx / nx),
+            (_times(M, fy, True)[act], _times(C, fy, True)[act], by / ny), ok)
 
 
 def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_ITER,
@@ -324,51 +370,49 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     The right pair of the pencil ``(lambda A + B) chi = 0`` is ``chi = {lambda phi, phi}`` with
     ``Q(lambda) phi = 0`` and the left one ``chi' = {lambda psi, psi}`` with
     ``psi^T Q(lambda) = 0``: a shift-invert step on the pencil is one N x N solve with
-    ``Q(sigma)`` (and its transpose for the left vector). The eigenvalue is the root of the
-    Rayleigh functional ``psi^T Q(mu) phi = 0`` nearest the shift. The first iteration updates
-    only the right vector (the start's left vector, already close, serves the functional).
-    Each entry iterates until the backward error (:func:`_backward_error`, right and left, at
-    the shift of the step) is below `tol` or stops decreasing (:data:`RQI_STALL`).
+    ``Q(sigma)`` for the right vector and one with its transpose for the left, both from one LU
+    factorisation. The eigenvalue is the root of the Rayleigh functional ``psi^T Q(mu) phi = 0``
+    nearest the shift; the first shift is that root at the start vectors nearest `lam` (its
+    error is the product of the two vectors' errors). Each pair iterates until the backward
+    error of the new eigenvalue with the new vectors (:func:`_backward_error_at`, right and
+    left) is below `tol` or stops decreasing (:data:`RQI_STALL`).
 
     Parameters
     ----------
     M, C, K : ndarray, shape (m, N, N)
-        The (real) matrices of each of m entries.
-    lam : ndarray, shape (m,)
-        Shifts (complex).
-    phi, psi : ndarray, shape (m, N)
+        The (real) matrices of each of m entries (crank angles).
+    lam : ndarray, shape (m, r)
+        Start eigenvalues (complex), r modes per entry.
+    phi, psi : ndarray, shape (m, r, N)
         Start vectors (right, left displacement parts).
 
     Returns
     -------
     lam, phi, psi : ndarray
         Eigenvalues and unit vectors.
-    eta : ndarray, shape (m,)
-        Backward error of each pair (the larger of right and left).
+    eta : ndarray, shape (m, r)
+        Backward error of each pair (the larger of right and left; inf where a shift fell
+        exactly on an eigenvalue).
     """
     lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
+    m, r, N = phi.shape
+    G = np.stack([M, C, K], axis=-1).reshape(m, N * N, 3)
+    Mp, Cp = _times(M, phi), _times(C, phi)
+    s = lam[..., None]
+    lam = (lam + _functional_shift(psi.reshape(-1, N), Mp.reshape(-1, N), Cp.reshape(-1, N),
+                                   (s * s * Mp + s * Cp + _times(K, phi)).reshape(-1, N), lam.ravel())
+           .reshape(m, r))
     eta = np.full(lam.shape, np.inf)
-    act = np.arange(lam.shape[0])
-    for it in range(max_iter):
-        Ma, Ca, sg = M[act], C[act], lam[act]
-        s = sg[:, None, None]
-        Q = s * s * Ma + s * Ca + K[act]
-        x, Mx, Cx, Qx, er = _inverse_step(Q, Ma, Ca, sg, phi[act], left=False)
-        if it == 0:   # the start's left vector serves the first functional (one solve fewer)
-            y, el = psi[act], np.full(act.shape, np.inf)
-        else:
-            y, _, _, _, el = _inverse_step(Q, Ma, Ca, sg, psi[act], left=True)
-        # Rayleigh functional: the root d of psi^T Q(sigma + d) phi = a d^2 + b d + c nearest 0
-        a = np.einsum("mi,mi->m", y, Mx)
-        b = np.einsum("mi,mi->m", y, 2.0 * sg[:, None] * Mx + Cx)
-        c = np.einsum("mi,mi->m", y, Qx)
-        disc = np.sqrt(b * b - 4.0 * a * c)
-        den = np.where(np.abs(b + disc) >= np.abs(b - disc), b + disc, b - disc)
-        e = np.maximum(er, el)
-        going = (e > tol) & ((e < RQI_STALL * eta[act]) | (it == 0))   # not converged, converging
-        lam[act], phi[act], psi[act], eta[act] = sg - 2.0 * c / den, x, y, e
-        act = act[going]
-        if act.size == 0:
+    act = np.ones(lam.shape, bool)
+    for _ in range(max_iter):
+        sg = lam[act]
+        x, y, rx, ry, ok = _inverse_steps(_pencil(G, lam)[act], M, C, sg, phi, psi, act)
+        mu = np.where(ok, sg + _functional_shift(y, *rx, sg), sg)
+        e = np.where(ok, np.maximum(_backward_error_at(mu, sg, *rx), _backward_error_at(mu, sg, *ry)), np.inf)
+        going = (e > tol) & (e < RQI_STALL * eta[act])                   # not converged, converging
+        lam[act], phi[act], psi[act], eta[act] = mu, x, y, e
+        act[act] = going
+        if not act.any():
             break
     return lam, phi, psi, eta
 
@@ -486,25 +530,22 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
 
     def run(chains):
         """Continue `chains` from their anchors to their ends; returns the arriving pairs."""
-        cur, prev = (lam[anchors[chains]], phi[anchors[chains]], psi[anchors[chains]]), None
+        cur = (lam[anchors[chains]], phi[anchors[chains]], psi[anchors[chains]])
+        history = [cur]
         length = ends[chains] - anchors[chains]
         arriving = [np.empty_like(x) for x in cur]
         for s in range(1, int(length.max()) + 1):
             idx = np.minimum(anchors[chains] + s, n - 1)
-            p = _predicted(cur, prev)
-            e = np.repeat(idx, r)
-            try:
-                out = rayleigh_quotient_iteration(M[e], C[e], K[e], p[0].ravel(), p[1].reshape(-1, N),
-                                                  p[2].reshape(-1, N))
-            except np.linalg.LinAlgError:               # a shift exactly on an eigenvalue
-                out = (p[0].ravel(), p[1].reshape(-1, N), p[2].reshape(-1, N), np.full(e.shape, np.inf))
-            new = [out[0].reshape(-1, r), out[1].reshape(-1, r, N), out[2].reshape(-1, r, N)]
-            lost = _lost(new[0], new[1], cur[1], out[3].reshape(-1, r))
+            p = _predicted(history)
+            out = rayleigh_quotient_iteration(M[idx], C[idx], K[idx], *p)
+            new = list(out[:3])
+            lost = _lost(new[0], new[1], cur[1], out[3])
             for c in np.flatnonzero(lost & (s <= length)):
                 fallbacks.append(int(idx[c]))
                 for k, v in enumerate(_dense_tracked(sys_, [idx[c]], cur[0][c], cur[1][c])):
                     new[k][c] = v[0]
-            prev, cur = cur, tuple(new)
+            cur = tuple(new)
+            history = history[-PREDICT_ORDER:] + [cur]
             inner, last = s < length, s == length
             lam[idx[inner]], phi[idx[inner]], psi[idx[inner]] = (x[inner] for x in cur)
             for k in range(3):
@@ -543,22 +584,38 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     return _assembled(sys_, lam, phi, psi), Continuation(anchors, dense.lam, tuple(fallbacks), tuple(restarted))
 
 
+def _with_partners(x: np.ndarray, axis: int) -> np.ndarray:
+    """`x` with each entry along `axis` followed by its conjugate (the pair's partner)."""
+    x = np.moveaxis(x, axis, -1)
+    out = np.empty(x.shape[:-1] + (2 * x.shape[-1],), complex)
+    out[..., 0::2], out[..., 1::2] = x, np.conj(x)
+    return np.moveaxis(out, -1, axis)
+
+
 def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
     """:class:`ComplexModes` of the retained pairs ``(lam, phi, psi)`` (n, r[, N]): right
-    vectors ``{lambda phi, phi}`` normalised as the module says, left ``{lambda psi, psi}``
-    scaled to ``a_r = 1``, conjugate partners interleaved."""
+    vectors ``chi = {lambda phi, phi}`` normalised as the module says, left
+    ``chi' = {lambda psi, psi}`` scaled to ``a_r = 1``, conjugate partners interleaved.
+
+    The modal matrices from the N x N blocks (no product with the first-order matrices):
+    ``a_r = psi^T (2 lambda M + C) phi``, ``b_r = psi^T (K - lambda^2 M) phi``,
+    ``Pi_r = -psi^T D_a / a_r``, ``w_r = psi^T P / a_r``, ``H = D_s phi``."""
     n, r, N = phi.shape
     k = np.argmax(np.abs(phi), axis=2)
     ph = np.take_along_axis(phi, k[..., None], axis=2)
     phi = phi / (ph / np.abs(ph)) / np.linalg.norm(phi, axis=2, keepdims=True)
-    X = np.concatenate([lam[..., None] * phi, phi], axis=2)
-    Y = np.concatenate([lam[..., None] * psi, psi], axis=2)
-    fo = first_order(sys_)
-    A = fo[0]
-    Y = Y / np.einsum("nrj,njk,nrk->nr", Y, A, X)[..., None]
-    out_lam = np.empty((n, 2 * r), complex)
-    Xs, Xl = np.empty((n, 2 * N, 2 * r), complex), np.empty((n, 2 * N, 2 * r), complex)
-    out_lam[:, 0::2], out_lam[:, 1::2] = lam, np.conj(lam)
-    Xs[:, :, 0::2], Xs[:, :, 1::2] = np.swapaxes(X, 1, 2), np.conj(np.swapaxes(X, 1, 2))
-    Xl[:, :, 0::2], Xl[:, :, 1::2] = np.swapaxes(Y, 1, 2), np.conj(np.swapaxes(Y, 1, 2))
-    return _with_modal_matrices(sys_, fo, out_lam, Xs, Xl, np.full(n, r))
+    l2 = lam[..., None]
+    Mp, Cp, Kp = (_times(G, phi) for G in (sys_.M, sys_.C, sys_.K))
+    psi = psi / np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)[..., None]
+    a = np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)
+    b = np.einsum("nri,nri->nr", psi, Kp - l2 * l2 * Mp)
+    W = psi / a[..., None]
+    Pi = -real_times(W, sys_.D_a)
+    w = np.einsum("nri,ni->nr", W, sys_.P)
+    H = np.swapaxes(real_times(phi, np.swapaxes(sys_.D_s, 1, 2)), 1, 2)
+    X = np.swapaxes(np.concatenate([l2 * phi, phi], axis=2), 1, 2)
+    Xl = np.swapaxes(np.concatenate([l2 * psi, psi], axis=2), 1, 2)
+    A, B = first_order(sys_)[:2]
+    return ComplexModes(sys_.crank_angle, _with_partners(lam, 1), _with_partners(X, 2), _with_partners(Xl, 2),
+                        _with_partners(a, 1), _with_partners(b, 1), _with_partners(Pi, 1), _with_partners(w, 1),
+                        _with_partners(H, 2), A, B, np.full(n, r))

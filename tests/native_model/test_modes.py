@@ -291,12 +291,12 @@ def test_continued_pairs_are_eigenpairs_and_bi_orthogonal(paper_system):
 def _wrong_shift_once(monkeypatch, step=5):
     """Make one continuation step of chain 0 start mode 1 at mode 3's shift and vectors (wrong
     tracking: the iteration then converges to mode 3; a wrong shift alone is corrected by the
-    iteration, whose first step keeps mode 1's left vector)."""
+    iteration, whose first shift is the Rayleigh functional's root at mode 1's vectors)."""
     calls = {"n": 0}
     original = modes._predicted
 
-    def predicted(prev, prev2):
-        p = original(prev, prev2)
+    def predicted(*args):
+        p = original(*args)
         calls["n"] += 1
         if calls["n"] == step:
             p = tuple(x.copy() for x in p)
