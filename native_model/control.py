@@ -21,8 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from native_model.assembly import System
 from native_model.errors import InputError, NumericalError
-from native_model.modes import ComplexModes
+from native_model.modes import ComplexModes, continued_modes
+from native_model.parameters import Control
 
 #: Relative size of an imaginary part that is round-off (voltages, gains): the modal
 #: matrices are accurate to ~1e-13 relative, so 1e-8 leaves margin and still catches a
@@ -128,3 +130,29 @@ def design(cm: ComplexModes, n_controlled: int, target_damping: float,
     Fx = real_part_checked(F @ Wc, "state feedback gain F W_c")
     closed = np.linalg.eigvals(lam_c[:, :, None] * np.eye(2 * n_controlled) + Pi_c @ F)
     return ModalController(n_controlled, target_damping, F, Fx, v2, closed, lam_c)
+
+
+def subinterval_midpoints(subintervals: int) -> np.ndarray:
+    """Crank angles (rad) of the mid-points of the `subintervals` equal control subintervals
+    of one cycle, where the controller is designed and each subinterval's gain is held."""
+    S = int(subintervals)
+    return (np.arange(S) + 0.5) * 2 * np.pi / S
+
+
+def design_at(sys_mid: System, control: Control, retained: int | None = None) -> tuple[ComplexModes, ModalController]:
+    """The controller the simulation uses, on the system `sys_mid` assembled at the
+    :func:`subinterval_midpoints`: the first `retained` complex mode pairs by continuation
+    (:func:`~native_model.modes.continued_modes`; default the configured number), the
+    configured target damping checked (:func:`check_target_damping`) and the gains
+    (:func:`design`). ``flexlink bench`` times this same function.
+
+    Returns
+    -------
+    ComplexModes
+        The retained modes at each angle of `sys_mid`.
+    ModalController
+    """
+    nr = control.retained_modes if retained is None else int(retained)
+    cm = continued_modes(sys_mid, nr)[0]
+    check_target_damping(cm, control.controlled_modes, control.target_damping_ratio)
+    return cm, design(cm, control.controlled_modes, control.target_damping_ratio, control.reference_fraction)

@@ -53,8 +53,7 @@ from native_model.assembly import (
     stiffness_damping_coefficient,
 )
 from native_model.collocation import RADAU_C, FactoredSteps, StateFeedback, lagrange_weights, radau_maps
-from native_model.control import ModalController, check_target_damping
-from native_model.control import design as design_controller
+from native_model.control import ModalController, design_at, subinterval_midpoints
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, continued_modes, state_space
 
@@ -560,20 +559,18 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
                              f"and {v2.shape[1:]} per step", "gains")
         return prop.closed(Fy, v2, m)
     dt = 2 * np.pi / w / S
-    mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-    sys_mid = assemble(model, mid, w)
+    sys_mid = assemble(model, subinterval_midpoints(S), w)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
     cm, ctrl = design if design is not None else (None, None)
-    if cm is None and ((control and gains is None) or path == "modal"):
-        cm = continued_modes(sys_mid, nr)[0]
-    Ssys, f, Ainv_D = state_space(sys_mid)
-    Ainv_Q = f[..., None]
     if gains is not None and (path != "full" or not control):
         raise InputError("gains need control=True and the full path")
     if control and gains is None and ctrl is None:
-        check_target_damping(cm, nc, cfg.control.target_damping_ratio)
-        ctrl = design_controller(cm, nc, cfg.control.target_damping_ratio, cfg.control.reference_fraction)
+        cm, ctrl = design_at(sys_mid, cfg.control, nr)
+    elif cm is None and path == "modal":
+        cm = continued_modes(sys_mid, nr)[0]
+    Ssys, f, Ainv_D = state_space(sys_mid)
+    Ainv_Q = f[..., None]
     N = model.n_dof
     if path == "full":
         Fy = v2 = None

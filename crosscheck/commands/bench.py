@@ -14,7 +14,8 @@ the load average at the start and end is recorded). Reports:
   the same steps per cycle, with the fitted exponent of cost ~ N^p (and a plot with ``--out``);
 * ``run_study`` (what ``flexlink simulate --control both`` computes, without figures) on the
   paper's example, with its time-error estimates;
-* the controller design (complex modes at S mid-angles and the gains) at S = 360.
+* the controller design at S = 360 as the simulation does it (system at the S mid-angles,
+  retained complex modes by continuation, gains: :func:`native_model.control.design_at`).
 
 With ``--out DIR`` the results go to ``DIR/bench.json`` and ``DIR/cost_vs_dof.png``; the
 cross-check report shows them (``flexlink crosscheck --bench DIR/bench.json``).
@@ -36,6 +37,8 @@ from crosscheck.outputs import OutputSet, json_text, print_json, write_atomic
 STEADY_TOLERANCE = 3e-4
 #: Radau steps per cycle tried, fewest first, for the steady-cycle target.
 STEADY_STEPS = (60, 90, 100, 120, 180, 240, 360)
+#: Control subintervals of the controller-design benchmark (the paper's S).
+DESIGN_SUBINTERVALS = 360
 #: The targets of the benchmark: ``key -> (goal, how it compares)``.
 TARGETS = {"speedup_vs_exudyn": (30.0, ">="), "fitted_exponent": (1.3, "<="),
            "simulate_control_both_s": (0.5, "<="), "controller_design_s": (0.2, "<="),
@@ -138,12 +141,21 @@ def cost_vs_dof(cfg, meshes, steps: int, repeats: int) -> dict:
     return {"steps": steps, "by_mesh": rows, "fitted_exponent": fit["cpu_s"], "fitted_exponent_wall": fit["wall_s"]}
 
 
+def controller_design(cfg, repeats: int) -> dict:
+    """Median times of the controller design at :data:`DESIGN_SUBINTERVALS` as the simulation
+    designs its controller (:func:`native_model.control.design_at` on the system at the
+    subinterval mid-points, model built once outside the timing)."""
+    from native_model.assembly import assemble, build_model
+    from native_model.control import design_at, subinterval_midpoints
+
+    model = build_model(cfg)
+    mid = subinterval_midpoints(DESIGN_SUBINTERVALS)
+    return median_times(lambda: design_at(assemble(model, mid, cfg.operation.crank_speed), cfg.control), repeats)
+
+
 def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, exudyn_steps=2000,
           exudyn_repeats=3) -> dict:
     """The timings (seconds) as a dict."""
-    from native_model.assembly import assemble, build_model
-    from native_model.control import design
-    from native_model.modes import complex_modes
     from native_model.study import run_study
 
     out = {"repeats": repeats, "load_average_start": os.getloadavg()[0]}
@@ -159,15 +171,7 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
         **t, **{name: {"steps_per_cycle": c.metrics["steps_per_cycle"],
                        "time_error_estimate": c.metrics["time_error_estimate"]}
                 for name, c in res["st"].cases.items()}}
-    model = build_model(cfg)
-    S = 360
-    mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-    ctl = cfg.control
-
-    def controller_design():
-        cm = complex_modes(assemble(model, mid, cfg.operation.crank_speed))
-        design(cm, ctl.controlled_modes, ctl.target_damping_ratio, ctl.reference_fraction)
-    out["controller_design_S360"] = median_times(controller_design, repeats)
+    out["controller_design_S360"] = controller_design(cfg, repeats)
     out["load_average_end"] = os.getloadavg()[0]
     return out
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from crosscheck.commands.bench import TARGETS, median_times, target_rows
@@ -48,3 +49,27 @@ def test_bench_results_file(tmp_path):
 def test_median_times_are_medians_of_wall_and_cpu():
     t = median_times(lambda: sum(range(10000)), 3)
     assert set(t) == {"wall_s", "cpu_s"} and t["wall_s"] > 0 and t["cpu_s"] >= 0
+
+
+
+def test_the_design_benchmark_times_the_simulations_own_design(paper_cfg, monkeypatch):
+    """``flexlink bench`` times the controller design the simulation uses: both go through
+    ``control.design_at`` on the same system (the S = 360 mid-angles at the configured speed),
+    so the benchmark cannot drift from the product (it once timed the dense eigensolver)."""
+    import native_model.control as control
+    import native_model.simulation as simulation
+    from crosscheck.commands.bench import DESIGN_SUBINTERVALS, controller_design
+    from native_model.assembly import build_model
+
+    original, seen = control.design_at, []
+
+    def recording(sys_mid, *args, **kw):
+        seen.append(sys_mid)
+        return original(sys_mid, *args, **kw)
+    monkeypatch.setattr(simulation, "design_at", recording)
+    monkeypatch.setattr(control, "design_at", recording)
+    prop = simulation.precompute(build_model(paper_cfg), DESIGN_SUBINTERVALS, control=True)
+    assert controller_design(paper_cfg, 1)["cpu_s"] > 0
+    assert len(seen) == 2 and prop.controller is not None
+    for k in ("crank_angle", "M", "C", "K", "D_a"):
+        np.testing.assert_array_equal(getattr(seen[0], k), getattr(seen[1], k))
