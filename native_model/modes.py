@@ -243,13 +243,15 @@ def real_times(Z: np.ndarray, G: np.ndarray) -> np.ndarray:
 #: continuation steps and checks the chain arriving there.
 ANCHOR_EVERY = 30
 #: Two-sided Rayleigh-quotient iterations per angle at most (cubically convergent: from the
-#: previous angle's pair two reach round-off).
+#: extrapolated start one suffices at 79 % of the modes and angles of the paper's example, the
+#: first step of a chain, with no history, takes three).
 RQI_MAX_ITER = 4
 #: Backward error of a continued pair (:func:`_backward_error_at`, right and left) at which the
-#: iteration stops: the rounding floor on the paper mesh (median 3e-14 .. 5e-13 by mode, up to
-#: 2.4e-12 for the lowest modes, whose own forces are small against the axial stiffness); two
-#: iterations reach it at the median angle, the 99th percentile needs three.
-RQI_TOL = 3e-12
+#: iteration stops. On the paper mesh (S = 360) a converged pair's is 6e-17 .. 6e-16 (median by
+#: mode); 3e-13 leaves the vectors 9e-14 off 40-digit arithmetic at the angle where they differ
+#: most from the dense ones (which are 2.4e-10 off there), at 1.29 LU factorisations per mode
+#: and angle; 3e-12 left them 6e-10 off, at 1.25.
+RQI_TOL = 3e-13
 #: ... or when an iteration no longer reduces it by this factor (the floor reached).
 RQI_STALL = 0.1
 #: Backward error above which a continued pair is not accepted (the step is lost).
@@ -294,10 +296,13 @@ def _predicted(history):
 
 
 def _times(G, v, left: bool = False):
-    """``G v`` (``v^T G`` with `left`) for real ``G`` (m, N, N) and each of the complex vectors
-    ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, N)."""
+    """``G v`` for real ``G`` (m, P, N) (``v^T G``, ``G`` (m, N, P), with `left`) and each of
+    the complex vectors ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, P). (Stacked
+    matrices give their products side by side.)"""
     Gt = G if left else np.swapaxes(G, 1, 2)
-    return (v.real @ Gt) + 1j * (v.imag @ Gt)
+    r = v.shape[1]
+    out = np.concatenate([v.real, v.imag], axis=1) @ Gt
+    return out[:, :r] + 1j * out[:, r:]
 
 
 def _pencil(G, lam):
@@ -337,16 +342,19 @@ def _backward_error_at(mu, sg, Mx, Cx, Qx):
 _getrf, _getrs = scipy.linalg.lapack.zgetrf, scipy.linalg.lapack.zgetrs
 
 
-def _inverse_steps(Q, M, C, sg, phi, psi, act):
+def _inverse_steps(Q, MC, sg, phi, psi, act):
     """One shift-invert step on the right and the left vectors of the entries `act` (mask
     (m, r)) with one LU factorisation of each ``Q(sigma)`` (k, N, N): ``x = Q^-1 Q' phi``,
-    ``y = Q^-T Q'^T psi``, normalised. Returns ``x``, ``y`` (k, N), for each of them
+    ``y = Q^-T Q'^T psi``, normalised; ``MC`` holds ``M`` and ``C`` stacked for the right and
+    the left products ((m, 2N, N), (m, N, 2N)). Returns ``x``, ``y`` (k, N), for each of them
     ``(M x, C x, Q x)`` (``Q x = Q' phi / |x|`` exactly, no product), and which entries were
     solved (not those whose ``Q`` is exactly singular, a shift on an eigenvalue: their
     vectors are kept)."""
     s = sg[:, None]
-    bx = 2.0 * s * _times(M, phi)[act] + _times(C, phi)[act]
-    by = 2.0 * s * _times(M, psi, True)[act] + _times(C, psi, True)[act]
+    N = phi.shape[2]
+    MCx, MCy = _times(MC[0], phi)[act], _times(MC[1], psi, True)[act]
+    bx = 2.0 * s * MCx[:, :N] + MCx[:, N:]
+    by = 2.0 * s * MCy[:, :N] + MCy[:, N:]
     x, y = phi[act], psi[act]                             # kept where Q is singular
     ok = np.ones(len(sg), bool)
     for i in range(len(sg)):
@@ -359,8 +367,8 @@ def _inverse_steps(Q, M, C, sg, phi, psi, act):
     x, y = x / nx, y / ny
     fx, fy = phi.copy(), psi.copy()
     fx[act], fy[act] = x, y
-    return (x, y, (_times(M, fx)[act], _times(C, fx)[act], bx / nx),
-            (_times(M, fy, True)[act], _times(C, fy, True)[act], by / ny), ok)
+    MCx, MCy = _times(MC[0], fx)[act], _times(MC[1], fy, True)[act]
+    return x, y, (MCx[:, :N], MCx[:, N:], bx / nx), (MCy[:, :N], MCy[:, N:], by / ny), ok
 
 
 def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_ITER,
@@ -397,16 +405,18 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
     m, r, N = phi.shape
     G = np.stack([M, C, K], axis=-1).reshape(m, N * N, 3)
-    Mp, Cp = _times(M, phi), _times(C, phi)
+    MC = np.concatenate([M, C], axis=1), np.concatenate([M, C], axis=2)
+    MCK = _times(np.concatenate([M, C, K], axis=1), phi)
+    Mp, Cp = MCK[..., :N], MCK[..., N:2 * N]
     s = lam[..., None]
     lam = (lam + _functional_shift(psi.reshape(-1, N), Mp.reshape(-1, N), Cp.reshape(-1, N),
-                                   (s * s * Mp + s * Cp + _times(K, phi)).reshape(-1, N), lam.ravel())
+                                   (s * s * Mp + s * Cp + MCK[..., 2 * N:]).reshape(-1, N), lam.ravel())
            .reshape(m, r))
     eta = np.full(lam.shape, np.inf)
     act = np.ones(lam.shape, bool)
     for _ in range(max_iter):
         sg = lam[act]
-        x, y, rx, ry, ok = _inverse_steps(_pencil(G, lam)[act], M, C, sg, phi, psi, act)
+        x, y, rx, ry, ok = _inverse_steps(_pencil(G, lam)[act], MC, sg, phi, psi, act)
         mu = np.where(ok, sg + _functional_shift(y, *rx, sg), sg)
         e = np.where(ok, np.maximum(_backward_error_at(mu, sg, *rx), _backward_error_at(mu, sg, *ry)), np.inf)
         going = (e > tol) & (e < RQI_STALL * eta[act])                   # not converged, converging
@@ -451,7 +461,12 @@ def _pairs_matching(cm: ComplexModes, i: int, lam_prev: np.ndarray, phi_prev: np
     cost = np.abs(lam[None, :] - lam_prev[:, None]) / np.abs(lam_prev)[:, None] - mac(phi_prev.T, cm.X[i, N:, 0:2 * npr:2])
     _, col = linear_sum_assignment(cost)
     pos = 2 * col
-    return cm.lam[i, pos], cm.X[i, N:, pos], cm.Xl[i, N:, pos]
+    return cm.lam[i, pos], cm.X[i, N:, pos], _unit(cm.Xl[i, N:, pos])
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """`v` scaled to unit norm along its last axis (the continuation's vectors)."""
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 def _lost(lam, phi, phi_prev, eta) -> np.ndarray:
@@ -525,7 +540,7 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     phi, psi = np.empty((n, r, N), complex), np.empty((n, r, N), complex)
     lam[anchors] = dense.lam[:-1, 0:2 * r:2]
     phi[anchors] = np.swapaxes(dense.X[:-1, N:, 0:2 * r:2], 1, 2)
-    psi[anchors] = np.swapaxes(dense.Xl[:-1, N:, 0:2 * r:2], 1, 2)
+    psi[anchors] = _unit(np.swapaxes(dense.Xl[:-1, N:, 0:2 * r:2], 1, 2))
     fallbacks, restarted = [], []
 
     def run(chains):
@@ -605,7 +620,8 @@ def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
     ph = np.take_along_axis(phi, k[..., None], axis=2)
     phi = phi / (ph / np.abs(ph)) / np.linalg.norm(phi, axis=2, keepdims=True)
     l2 = lam[..., None]
-    Mp, Cp, Kp = (_times(G, phi) for G in (sys_.M, sys_.C, sys_.K))
+    MCK = _times(np.concatenate([sys_.M, sys_.C, sys_.K], axis=1), phi)
+    Mp, Cp, Kp = MCK[..., :N], MCK[..., N:2 * N], MCK[..., 2 * N:]
     psi = psi / np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)[..., None]
     a = np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)
     b = np.einsum("nri,nri->nr", psi, Kp - l2 * l2 * Mp)

@@ -258,11 +258,11 @@ def _difference(cm, dense):
 
 
 #: Continuation against the dense tracked modes. Eigenvalues: the dense solver's own error on
-#: this unbalanced pencil is ~1e-11 relative (40-digit check in test_modes; measured 1.4e-11
-#: here), so 1e-10. Vectors: near-degenerate modes 4 and 5 (gap 0.2 %) make the dense vectors
-#: accurate to only 3e-7 (against 40-digit arithmetic, where the continued ones are at 2e-8);
-#: measured difference 3.4e-7, so 2e-6.
-LAM_TOL, VEC_TOL = 1e-10, 2e-6
+#: this unbalanced pencil is ~1e-11 relative (40-digit check in test_modes; measured 1.3e-11
+#: here), so 1e-10. Vectors: the near-degenerate modes 4 and 5 (gap 0.2 %) make the dense
+#: vectors the less accurate side: at the angle of the largest difference (2.4e-10, mode 5)
+#: they are 2.4e-10 off 40-digit arithmetic, the continued ones 9e-14; so 2e-9.
+LAM_TOL, VEC_TOL = 1e-10, 2e-9
 
 
 def test_continuation_equals_the_dense_tracked_modes(paper_system):
