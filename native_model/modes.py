@@ -297,8 +297,8 @@ def _predicted(history):
 
 def _times(G, v, left: bool = False):
     """``G v`` for real ``G`` (m, P, N) (``v^T G``, ``G`` (m, N, P), with `left`) and each of
-    the complex vectors ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, P). (Stacked
-    matrices give their products side by side.)"""
+    the complex vectors ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, P); stacked
+    matrices give their products side by side."""
     Gt = G if left else np.swapaxes(G, 1, 2)
     r = v.shape[1]
     out = np.concatenate([v.real, v.imag], axis=1) @ Gt
