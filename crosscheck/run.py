@@ -27,14 +27,16 @@ def versions() -> dict:
     return out
 
 
-def benchmarks(bench: dict | None, make_run_s: float) -> dict:
+def benchmarks(bench: dict | None, make_run_s: float, quick: bool = False) -> dict:
     """The benchmark section of the results: the targets of a ``flexlink bench`` result
-    `bench` (None: not given) with this cross-check's own wall time as the make run target."""
-    from crosscheck.commands.bench import target_rows
+    `bench` (None: not given) with this cross-check's own wall time as the make run target
+    (`quick`: a quick cross-check's, shown but not judged)."""
+    from crosscheck.commands.bench import MAKE_RUN_LABEL, TARGETS, target_rows
 
     if bench is None:
-        return {"targets": [["make run (the cross-check), wall s", make_run_s, "<= 60", make_run_s <= 60.0]]}
-    return {"targets": target_rows(bench, make_run_s), "cost_vs_dof": bench["steady_cost_vs_dof"],
+        goal = TARGETS["make_run_s"][0]
+        return {"targets": [[MAKE_RUN_LABEL[quick], make_run_s, f"<= {goal:g}", None if quick else make_run_s <= goal]]}
+    return {"targets": target_rows(bench, make_run_s, quick), "cost_vs_dof": bench["steady_cost_vs_dof"],
             "steady_uncontrolled_mesh4": bench["steady_uncontrolled_mesh4"],
             "load_average": [bench.get("load_average_start"), bench.get("load_average_end")]}
 
@@ -102,7 +104,7 @@ def run_crosscheck(cfg: Config, settings: sc.Settings, out, progress=None, exudy
                                        for v, n in cl["native"].items()}},
         },
         "timing_s": timing,
-        "benchmarks": benchmarks(bench, timing["detail"]["whole cross-check (wall)"]),
+        "benchmarks": benchmarks(bench, timing["detail"]["whole cross-check (wall)"], settings.name == "quick"),
         "versions": versions(),
     }
     extra = []

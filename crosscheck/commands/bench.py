@@ -176,9 +176,16 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
     return out
 
 
-def target_rows(res: dict, make_run_s: float | None = None) -> list:
+#: What the ``make_run_s`` row measures: the full cross-check (``make run``), or a quick one,
+#: whose wall time is shown but not judged against the target.
+MAKE_RUN_LABEL = {False: "make run (the cross-check), wall s",
+                  True: "cross-check --quick (not the full make run: not judged), wall s"}
+
+
+def target_rows(res: dict, make_run_s: float | None = None, quick: bool = False) -> list:
     """``[what, measured, goal, met]`` for each target of `res` (a :func:`bench` result;
-    `make_run_s`: the cross-check's own wall time, when known)."""
+    `make_run_s`: the cross-check's own wall time, when known; `quick`: that of a quick
+    cross-check, which does not measure the make run target)."""
     st = res["steady_uncontrolled_mesh4"]
     values = {"speedup_vs_exudyn": st.get("speedup_vs_exudyn", {}).get("cpu_s"),
               "fitted_exponent": res["steady_cost_vs_dof"]["fitted_exponent"],
@@ -190,11 +197,11 @@ def target_rows(res: dict, make_run_s: float | None = None) -> list:
             "fitted_exponent": "cost ~ DOF^p of the steady state, 2-32 elements per link (CPU)",
             "simulate_control_both_s": "simulate --control both without figures, CPU s",
             "controller_design_s": "controller design at S = 360, CPU s",
-            "make_run_s": "make run (the cross-check), wall s"}
+            "make_run_s": MAKE_RUN_LABEL[quick]}
     rows = []
     for k, (goal, op) in TARGETS.items():
         v = values[k]
-        met = None if v is None else (v >= goal if op == ">=" else v <= goal)
+        met = None if v is None or (quick and k == "make_run_s") else (v >= goal if op == ">=" else v <= goal)
         rows.append([what[k], v, f"{op} {goal:g}", met])
     return rows
 

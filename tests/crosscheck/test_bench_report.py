@@ -33,6 +33,15 @@ def test_without_a_bench_result_the_report_has_the_make_run_target_only():
     assert b["targets"] == [["make run (the cross-check), wall s", 42.0, "<= 60", True]]
 
 
+def test_a_quick_cross_check_does_not_claim_the_make_run_target():
+    """A quick cross-check's wall time is shown as what it is and not judged (it is not the
+    full make run), with or without a bench result."""
+    (what, v, _, met), = benchmarks(None, 42.0, quick=True)["targets"]
+    assert "--quick" in what and "make run (" not in what and v == 42.0 and met is None
+    rows = target_rows(_result(31.0, 1.4), make_run_s=42.0, quick=True)
+    assert "--quick" in rows[-1][0] and rows[-1][3] is None and rows[0][3] is True
+
+
 def test_bench_results_file(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         _bench(str(tmp_path / "absent.json"))
