@@ -73,9 +73,7 @@ class Settings:
     ``ff_fraction`` of the limit given to the feedforward of FF + LQR (the rest is the
     feedback's transient budget); ``voltage_margin`` the fraction of the limit the LQR
     designs keep free on the design plant (for model error on the other plants);
-    ``exudyn_substeps`` Exudyn time steps per controller step; ``paper_exudyn_cycles`` the
-    cycles of the paper's controller on Exudyn (its loop is evaluated inside every Newton
-    iteration); ``bound_limits`` the limits of the bound table (None = unlimited);
+    ``exudyn_substeps`` Exudyn time steps per controller step; ``bound_limits`` the limits of the bound table (None = unlimited);
     ``geometric_stiffness`` the stiffening by the axial forces of the design model and the
     native plants (None: the configuration's ``model.geometric_stiffness``; ``"dynamic"``,
     the one that matches the Exudyn plant, see :func:`operating_point_model`), with
@@ -95,7 +93,6 @@ class Settings:
     voltage_margin: float = 0.05
     exudyn: bool = True
     exudyn_substeps: int = 18
-    paper_exudyn_cycles: int = 4
     bound_limits: tuple = (250.0, 500.0, 1000.0, None)
     seed: int = 0
     geometric_stiffness: str | None = "dynamic"
@@ -115,6 +112,13 @@ SETTLING_BAND = 0.05
 #: floor (Exudyn's Newton tolerance, ~1e-8 of the state), not transient. A cut above a mode's
 #: share biases the others (a mode at 5e-5 cut at 1e-4 moved |mu|max by 1 %).
 TRANSIENT_RANK_TOL = 1e-6
+#: Cycle starts :func:`transient_floquet` leaves out: from the paper's zero start the first
+#: cycles are as far from the steady cycle as the response itself, outside the range where
+#: the cycle map of the nonlinear Exudyn plant is linear. Measured on Exudyn (10 cycles): the
+#: open-loop bound input gave a spurious 0.525 with the first cycles (0.351 without the
+#: first two; the open-loop plant's multipliers are 0.347-0.348 with or without them); the
+#: uncontrolled and the MPC rows change by < 0.002.
+TRANSIENT_SKIP = 2
 #: Input weights tried for the LQR (dimensionless: volts in units of the limit, outputs in
 #: units of the open-loop peak), from aggressive to gentle.
 R_GRID = tuple(10.0 ** np.arange(-3.0, 2.01, 0.25))
@@ -280,24 +284,32 @@ def operating_point_model(base, st: Settings, limit: float):
     (peak LP at `limit`), `st.operating_point_iterations` times from zero input. Returns the
     last model, its frozen strains (:class:`~native_model.geometric.StrainTable` per
     element) and the history: nonlinear steady joint peak under each input (the first:
-    uncontrolled; the last: under the final optimum) and the LP's predicted peaks.
+    uncontrolled; the last: under the final optimum), the LP's predicted peaks and the
+    operating input (the input whose cycle's strains the model has, (S_c, n_a) V).
+
+    The frozen strains make the model exact on the operating cycle, but it is not the
+    tangent of the nonlinear map: the strain change ``eps(dq)`` of a perturbation, acting
+    through ``K_geo q`` of the operating cycle, is left out.
     """
     S, h, Sd = st.plant_subintervals, st.hold, st.dynamic_subintervals
     v = np.zeros((S // h, len(base.cfg.actuators)))
     peaks, predicted = [], []
+    if st.operating_point_iterations < 1:
+        raise InputError(f"operating_point_iterations {st.operating_point_iterations} must be at least 1")
     for it in range(st.operating_point_iterations + 1):
         sol, peak = nonlinear_cycle(base, Sd, v)
         peaks.append(peak)
         if it == st.operating_point_iterations:
             break
-        table = sol.strains
+        table, v_op = sol.strains, v
         model = with_strains(base, table)
         maps = held_input_maps(model, S)
         opt = min_peak(affine_cycle(maps, midpoint_output(model, S), h), limit)
         v = opt.v
         predicted.append(opt.value)
     return model, table, {"nonlinear_joint_peak_m": peaks, "linearised_bound_m": predicted,
-                          "dynamic_subintervals": Sd, "iterations": st.operating_point_iterations}
+                          "dynamic_subintervals": Sd, "iterations": st.operating_point_iterations,
+                          "operating_input_V": v_op}
 
 
 def whole_linkage(model, fine, hold, bounds, limit) -> dict:
@@ -480,7 +492,8 @@ def fd_floquet(step, y0: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return np.linalg.eigvals(J)
 
 
-def transient_floquet(cycle_states: np.ndarray, rank_tol: float = TRANSIENT_RANK_TOL) -> np.ndarray:
+def transient_floquet(cycle_states: np.ndarray, skip: int = TRANSIENT_SKIP,
+                      rank_tol: float = TRANSIENT_RANK_TOL) -> np.ndarray:
     """Floquet multipliers identified from a transient: DMD of the cycle-to-cycle differences.
 
     `cycle_states` (n_c + 1, m) are what the loop exposes at the starts of consecutive cycles
@@ -492,12 +505,14 @@ def transient_floquet(cycle_states: np.ndarray, rank_tol: float = TRANSIENT_RANK
     the multipliers the transient excites, the slowest-decaying first (Arnoldi on the cycle
     map, with the plant's own transient as the perturbed runs). Needs no linearisation of
     the plant: used on Exudyn, checked against the exact Jacobian on the native plants.
+    The first `skip` cycle starts are left out (:data:`TRANSIENT_SKIP`: "near" excludes
+    the start of a transient from rest).
     """
-    x = np.asarray(cycle_states, float)
+    x = np.asarray(cycle_states, float)[skip:]
     x = x / (np.max(np.abs(x), axis=0) + 1e-300)
     d = np.diff(x, axis=0).T
     if d.shape[1] < 3:
-        raise InputError("transient_floquet: needs at least 4 cycle starts")
+        raise InputError(f"transient_floquet: needs at least 4 cycle starts after the first {skip}")
     X, Y = d[:, :-1], d[:, 1:]
     U, sv, Vt = np.linalg.svd(X, full_matrices=False)
     r = int(np.sum(sv > rank_tol * sv[0]))
@@ -598,7 +613,9 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
             rr = march(prop, 1, lim, y0=y)
             return np.concatenate([rr.dq[-1], rr.q[-1]])
         y_end = np.concatenate([r.dq[-1], r.q[-1]])
-        solve_times = None
+        at = np.searchsorted(r.time, np.arange(st.cycles + 1) * T * (1 - 1e-12))
+        starts = np.concatenate([r.dq, r.q], axis=1)[at]
+        solve_times, observer = None, False
     else:
         pol = policy_of(d, name)
         run = march_held(plant.maps, st.hold, pol, st.cycles, limit=limit, measure=plant.measure)
@@ -606,6 +623,7 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
         mid = np.einsum("nij,nj->ni", plant.C_mid[k], run.y)
         v, sat = run.v, run.saturated
         y_end = run.y[-1]
+        starts = run.y[::S]
         solve_times = getattr(pol, "solve_times", None) or getattr(getattr(pol, "law", None), "solve_times", None)
         observer = isinstance(pol, ObserverPolicy)
 
@@ -621,18 +639,17 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
             x = y if plant.state_map is None else plant.state_map @ y
             return Measurement(x, plant.C_sens[kk] @ y)
         if observer:
-            est = np.array(pol.estimates)
-            mid_est = np.einsum("kij,kj->ki", d.C_mid[:: st.hold][np.arange(len(est)) % d.coarse.subintervals], est)
-            true = mid[:: st.hold][: len(est)]
-            last = slice(len(est) - d.coarse.subintervals, len(est))
-            observer_error = float(np.sqrt(np.mean((mid_est[last] - true[last]) ** 2) / np.mean(true[last] ** 2)))
+            observer_error = observer_midpoint_error(d, pol, mid[:: st.hold])
             y_end = np.concatenate([y_end, pol.prior])
     wall = time.perf_counter() - t0
     t = t_paper if name.startswith("paper") else np.arange(mid.shape[0]) * T / S
     m = _metrics(d, name, t, mid, v, sat, open_peak)
     m["wall_time_s"] = wall
-    if not name.startswith("paper") and observer:
+    if observer:
         m["observer_midpoint_error_rel_rms"] = observer_error
+    else:
+        # as on Exudyn (for the loops without sensor noise, which the DMD would fit)
+        m["floquet_transient_max_abs"] = float(np.abs(transient_floquet(starts)[0]))
     if solve_times:
         m["qp_solve_time_s"] = {"median": float(np.median(solve_times)), "p95": float(np.percentile(solve_times, 95)),
                                 "max": float(np.max(solve_times)), "budget_per_step": T / d.coarse.subintervals}
@@ -644,6 +661,17 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
     else:
         mu = None
     return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v, "floquet": mu}
+
+
+def observer_midpoint_error(d: Design, pol: ObserverPolicy, mid_at_samples: np.ndarray) -> float:
+    """Relative RMS error of the observer's estimate of the coupler midpoint over the last
+    marched cycle, against the plant's midpoint `mid_at_samples` at the controller samples."""
+    est = np.array(pol.estimates)
+    Sc = d.coarse.subintervals
+    mid_est = np.einsum("kij,kj->ki", d.C_mid[:: d.st.hold][np.arange(len(est)) % Sc], est)
+    true = mid_at_samples[: len(est)]
+    last = slice(len(est) - Sc, len(est))
+    return float(np.sqrt(np.mean((mid_est[last] - true[last]) ** 2) / np.mean(true[last] ** 2)))
 
 
 def mpc_cost_per_step(d: Design, holds=None, cycles: int = 2) -> list:
@@ -730,11 +758,12 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     S = st.plant_subintervals
     Sc = d.coarse.subintervals
     t0 = time.perf_counter()
+    pol = recovered = None
     if name.startswith("paper"):
         Fx, v2 = d.paper_gains
         lim = limit if name == "paper_clipped" else None
         steps = Sc * st.exudyn_substeps
-        r = ex.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=float(st.paper_exudyn_cycles),
+        r = ex.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=float(st.cycles),
                                     steps_per_cycle=steps)
         t, mid, v = r.time, r.coupler_mid, r.actuator_voltages
         k = np.floor(np.mod(r.crank_angle, 2 * np.pi) / (2 * np.pi) * S).astype(int) % S
@@ -744,18 +773,18 @@ def run_exudyn_row(d: Design, name: str, open_peak: float | None = None) -> dict
     else:
         pol = policy_of(d, name)
         recovered = name in FULL_STATE and not exudyn_measures_state(d)
-        run = run_held(cfg, RecoveredState(pol, recovered_state_maps(d)) if recovered else pol, st.cycles, Sc,
+        T = recovered_state_maps(d.model, boundary_angles(S)[:: st.hold]) if recovered else None
+        run = run_held(cfg, RecoveredState(pol, T) if recovered else pol, st.cycles, Sc,
                        st.exudyn_substeps, limit)
         t, mid, v, sat = run.time, run.coupler_mid, run.voltages, run.saturated
         starts = run.sample_states[::Sc]
-        if isinstance(pol, ObserverPolicy):
-            starts = np.concatenate([starts, np.array(pol.estimates)[::Sc]], axis=1)
     m = _metrics(d, name, t, mid, v, sat, open_peak)
     m["wall_time_s"] = time.perf_counter() - t0
-    mu = transient_floquet(starts)
-    m["floquet_max_abs"] = float(np.abs(mu[0]))
-    m["floquet_method"] = "transient"
-    if not name.startswith("paper") and recovered:
+    if isinstance(pol, ObserverPolicy):
+        starts = np.concatenate([starts, np.array(pol.estimates)[::Sc]], axis=1)
+        m["observer_midpoint_error_rel_rms"] = observer_midpoint_error(d, pol, mid[:: st.exudyn_substeps])
+    m["floquet_transient_max_abs"] = float(np.abs(transient_floquet(starts)[0]))
+    if recovered:
         m["state"] = "recovered from the paper-mesh DOF"
     return {"metrics": m, "time": t, "coupler_mid": mid, "voltages": v}
 
@@ -772,23 +801,25 @@ def exudyn_measures_state(d: Design) -> bool:
     return tuple(native_dof_names(d.cfg)) == tuple(d.model.dof_names)
 
 
-def recovered_state_maps(d: Design) -> np.ndarray:
-    """``(S_c, 2 N, 2 N_p)``: the design model's state from the paper-mesh DOF the Exudyn
-    plant measures, at every controller boundary.
+def recovered_state_maps(model, angles: np.ndarray) -> np.ndarray:
+    """``(n, 2 N, 2 N_p)``: the state of `model` from its paper-mesh DOF (what the Exudyn
+    plant measures) at the `n` crank angles (the controller boundaries).
 
     The DOF the paper mesh lacks (the patch-end nodes) are recovered statically from the
     measured ones, ``q_e = -K_ee^-1 K_em q_m`` (Guyan's condensation, ``K`` the frozen
-    stiffness at the boundary's crank angle; their inertia and the actuator moments at the
-    patch ends neglected), and their rates by the same map. Measured on the native design
-    plant (S = 120): the recovered state is off by 7 % (RMS, displacements), the MPC's
-    reduction of the joint peak changes from 36.5 % to 36.4 %. What a full-state controller
-    designed on the patch-ends model sees on a plant that exposes the paper-mesh state only.
+    stiffness at the crank angle; their inertia and the actuator moments at the patch ends
+    neglected), and their rates by the same map: exact for a static state without loads
+    on the recovered DOF. Measured on the patch-ends model (S = 120, KED): the recovered
+    DOF are off by 0.43 % (RMS) on the uncontrolled steady cycle, by 10 % (displacements)
+    and 20 % (rates) on the cycle of the 500 V bound input (the actuator moments act at the
+    patch ends); the MPC's reduction of the joint peak on the native plant fed the recovered
+    state changes from 36.5 % to 36.4 %. What a full-state controller designed on the
+    patch-ends model sees on a plant that exposes the paper-mesh state only.
     """
-    m = common_dofs(d.model.mesh, build_model(d.cfg, "paper").mesh)
-    N = d.model.n_dof
+    m = common_dofs(model.mesh, build_model(model.cfg, "paper").mesh)
+    N = model.n_dof
     e = np.setdiff1d(np.arange(N), m)
-    S, h = d.st.plant_subintervals, d.st.hold
-    K = assemble(d.model, boundary_angles(S)[::h], d.cfg.operation.crank_speed, damping="none").K_structural
+    K = assemble(model, angles, model.cfg.operation.crank_speed, damping="none").K_structural
     Tq = np.zeros((K.shape[0], N, m.size))
     Tq[:, m, np.arange(m.size)] = 1.0
     Tq[:, e, :] = -np.linalg.solve(K[:, e][:, :, e], K[:, e][:, :, m])

@@ -54,7 +54,7 @@ def report_markdown(res: dict) -> str:
         f"Controllers sample {st['controller_steps_per_cycle']} times per cycle "
         f"(every {st['controller_step_s'] * 1e3:.3f} ms) and hold their voltages; the paper's controller acts "
         "continuously. Every row starts from the paper's start (zero elastic state at crank angle 0) and is marched "
-        f"{st['cycles']} cycles (the paper's rows on Exudyn {st['paper_exudyn_cycles']}); the steady cycle is the last one.",
+        f"{st['cycles']} cycles; the steady cycle is the last one.",
         "",
         "## The bound (optimal periodic input, design model)",
         "",
@@ -83,8 +83,8 @@ def report_markdown(res: dict) -> str:
               "steady joint peak; power is the mean |v i| with i = C dv/dt (patch capacitance from the free "
               "permittivity of the parameter file).", ""]
     head = ("| plant | controller | peak X (mm) | peak Y (mm) | RMS X (mm) | RMS Y (mm) | bound % | settling (s) | "
-            "max |V| (V) | saturated | Floquet max |mu| | power (W) |")
-    lines += [head, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "max |V| (V) | saturated | Floquet max |mu| (Jacobian) | (transient) | power (W) |")
+    lines += [head, "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for plant, rows in res["rows"].items():
         for name, m in rows.items():
             lines.append(
@@ -92,7 +92,21 @@ def report_markdown(res: dict) -> str:
                 f"{_mm(m['steady_rms_m']['x'])} | {_mm(m['steady_rms_m']['y'])} | "
                 f"{m['fraction_of_bound_reduction']:.0%} | {m['settling_time_s']:.3f} | {m['max_abs_voltage_V']:.0f} | "
                 f"{m['saturated_fraction']:.0%} | {_num(m.get('floquet_max_abs'), '.4f')} | "
+                f"{_num(m.get('floquet_transient_max_abs'), '.4f')} | "
                 f"{m['electrical_power_W']:.3f} |")
+    lines += ["", "Floquet multipliers: `Jacobian`, the eigenvalues of the one-cycle map's Jacobian on the native "
+                  "plants (finite differences about the steady cycle's start; for the clipped and the MPC loops the "
+                  "local linearisation, which can straddle a change of the active set); `transient`, the slowest ones "
+                  "the transient from the paper's start excites, from a DMD of the cycle-to-cycle differences of the "
+                  "loop's state at the cycle starts (the first two cycles left out), the only one on Exudyn and not "
+                  "used with sensor noise. The paper's continuous loop on Exudyn keeps a high-frequency component whose "
+                  "cycle-start states do not settle, so its transient multiplier there is not a decay rate."]
+    obs = [f"{p} {rows['observer_mpc']['observer_midpoint_error_rel_rms']:.2%}" for p, rows in res["rows"].items()
+           if "observer_midpoint_error_rel_rms" in rows.get("observer_mpc", {})]
+    if obs:
+        lines += ["", f"Observer (Kalman filter from the three PVDF sensor voltages, {st['sensor_noise_V'] * 1e3:g} mV RMS "
+                      "noise on the native plants, Exudyn's read noise-free): relative RMS error of its coupler-midpoint "
+                      "estimate over the last cycle: " + ", ".join(obs) + "."]
     mpc = res["rows"]["native"].get("mpc", {}).get("qp_solve_time_s")
     if mpc:
         lines += ["", f"MPC real-time cost: median {mpc['median'] * 1e3:.3f} ms per step, 95th percentile "
@@ -122,7 +136,15 @@ def report_markdown(res: dict) -> str:
                       f"{sp['closed_loop_max_abs']:.4f} (open loop {sp['open_loop_max_abs']:.4f}); smallest decay-rate "
                       f"ratio ln|mu_cl|/ln|mu_ol| of the modes the design model has {sp['decay_ratio_min_modelled']:.3f}, "
                       f"of the unmodelled modes {_num(sp['decay_ratio_min_unmodelled'], '.3f')} (< 1: the loop takes "
-                      "damping away)."]
+                      "damping away); the unmodelled modes' largest |mu| goes from "
+                      f"{_num(sp['open_loop_abs_mu_unmodelled_max'], '.1e')} (open loop) to "
+                      f"{_num(sp['closed_loop_abs_mu_unmodelled_max'], '.1e')}."]
+    ex = res["rows"].get("exudyn", {})
+    if "observer_mpc" in ex and "uncontrolled" in ex:
+        lines += ["", "Spillover on Exudyn (its own mesh and beam model: modes the design model lacks): slowest "
+                      f"multiplier of the observer-based MPC's transient {ex['observer_mpc']['floquet_transient_max_abs']:.4f}, "
+                      f"of the uncontrolled plant's {ex['uncontrolled']['floquet_transient_max_abs']:.4f} (only the multipliers "
+                      "the transient excites are seen)."]
     lines += ["", "Goal (within the limit without clipping, >= 90 % of the bound's reduction, settling no slower than "
                   "the paper's clipped controller) met by: "
               + "; ".join(f"{p}: {', '.join(v) if v else 'none'}" for p, v in res["goal_met_by"].items()), ""]
@@ -152,10 +174,13 @@ def figures(res: dict, series: dict, out: Path) -> list[Path]:
     made.append(save(fig, out / "responses.png"))
     lim = res["settings"]["actuator_limit_V"]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for name in ("paper_clipped", "mpc"):
-        r = series["native"][name]
+    traces = [("native", "paper_clipped"), ("native", "mpc"), ("exudyn", "observer_mpc")]
+    for plant, name in traces:
+        if name not in series.get(plant, {}):
+            continue
+        r = series[plant][name]
         for i, ax in enumerate(axes):
-            ax.step(r["time"], r["voltages"][:, i], where="post", lw=0.8, label=res["labels"][name])
+            ax.step(r["time"], r["voltages"][:, i], where="post", lw=0.8, label=f"{plant}: {res['labels'][name]}")
     for ax, lab in zip(axes, ("crank", "coupler", "follower")):
         ax.axhline(lim, color="k", lw=0.5, ls=":")
         ax.axhline(-lim, color="k", lw=0.5, ls=":")
@@ -167,10 +192,12 @@ def figures(res: dict, series: dict, out: Path) -> list[Path]:
     b = [x for x in res["design"]["bound"] if x["limit_V"] is not None]
     ax.plot([x["limit_V"] for x in b], [x["peak_bound_m"] * 1e3 for x in b], "ko-", label="bound (LP)")
     ax.axhline(res["design"]["open_loop_joint_peak_m"] * 1e3, color="k", ls=":", label="uncontrolled")
-    for name, mk in (("paper_clipped", "s"), ("ff_lqr", "^"), ("mpc", "D"), ("observer_mpc", "v")):
-        m = res["rows"]["native"].get(name)
-        if m:
-            ax.plot(m["max_abs_voltage_V"], m["steady_joint_peak_m"] * 1e3, mk, label=res["labels"][name])
+    for plant, fill in (("native", None), ("exudyn", "none")):
+        for j, (name, mk) in enumerate((("paper_clipped", "s"), ("ff_lqr", "^"), ("mpc", "D"), ("observer_mpc", "v"))):
+            m = res["rows"].get(plant, {}).get(name)
+            if m:
+                ax.plot(m["max_abs_voltage_V"], m["steady_joint_peak_m"] * 1e3, mk, color=f"C{j}", mfc=fill,
+                        label=f"{plant}: {res['labels'][name]}")
     ax.set_xlabel("voltage limit (V)")
     ax.set_ylabel("steady joint peak (mm)")
     ax.legend(fontsize=7)

@@ -98,7 +98,7 @@ def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map(
     eigenvalues of ``M`` of largest modulus (to round-off) without knowing the fixed point.
     From the iterates themselves (not their differences) the unknown fixed point spoils it
     (the check can fail)."""
-    from crosscheck.control_study import transient_floquet
+    from crosscheck.control_study import TRANSIENT_SKIP, transient_floquet
 
     rng = np.random.default_rng(1)
     lam = np.array([0.35 + 0.1j, 0.35 - 0.1j, -0.2, 0.08, 0.02, 0.005])
@@ -112,10 +112,12 @@ def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map(
         x.append(M @ x[-1] + c)
     P = rng.standard_normal((10, 6))
     seen = np.array(x) @ P.T
-    mu = transient_floquet(seen)
+    mu = transient_floquet(seen, skip=0)
     assert np.abs(mu[0]) == pytest.approx(abs(lam[0]), rel=1e-6)
     assert np.sort_complex(mu[:3]) == pytest.approx(np.sort_complex(lam[:3]), abs=1e-6)
     # the defect: a DMD of the iterates themselves (a sequence whose differences they are)
     # sees the fixed point as a mode at 1
-    wrong = transient_floquet(np.cumsum(seen, axis=0))
+    wrong = transient_floquet(np.cumsum(seen, axis=0), skip=0)
     assert abs(np.abs(wrong[0]) - 1.0) < 1e-6
+    # by default the first TRANSIENT_SKIP starts (the far start of a transient from rest) are left out
+    assert np.array_equal(transient_floquet(seen), transient_floquet(seen[TRANSIENT_SKIP:], skip=0))
