@@ -1,0 +1,179 @@
+"""Defining properties of the dynamic geometric-stiffness solutions (``native_model.geometric``).
+
+Fast checks on the paper mesh at 398 rpm (stiffness damping): the fixed point's steady cycle
+is periodic and its strain table is its own strains; the iteration's bookkeeping (start,
+count, cap); failures are reported; the controlled paths apply their control law (a
+collocated velocity feedback, which adds damping: the Floquet multipliers shrink) and
+saturate at the limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from native_model import geometric as gs
+from native_model.assembly import assemble, build_model
+from native_model.errors import InputError, NumericalError
+from native_model.parameters import with_overrides
+from native_model.simulation import MapClosedLoop, MapOpenLoop
+
+S = 180          # paper-scheme subintervals: converges in 17 iterations (0.2 s)
+STEPS = 60       # Radau steps of the transient
+
+
+@pytest.fixture(scope="module")
+def model(paper_cfg):
+    cfg = with_overrides(paper_cfg, model={"geometric_stiffness": "dynamic", "damping": "stiffness"},
+                         operation={"crank_speed_rpm": 398.0})
+    return build_model(cfg)
+
+
+@pytest.fixture(scope="module")
+def steady(model):
+    return gs.dynamic_steady_state(model, S)
+
+
+def _velocity_feedback(model, n, gain=1e4, offset=20.0):
+    """Gains ``(Fx, v2)`` of the collocated law ``v = g D_a^T q' + v_0`` at the mid angles of
+    `n` subintervals: the actuator force ``-D_a v`` then holds ``-g D_a D_a^T q'``, a positive
+    semi-definite damping, plus a constant input."""
+    mid = (np.arange(n) + 0.5) * 2 * np.pi / n
+    Da = assemble(model, mid, model.cfg.operation.crank_speed, damping="none").D_a
+    Fx = np.concatenate([gain * np.swapaxes(Da, 1, 2), np.zeros((n, Da.shape[2], model.n_dof))], axis=2)
+    return Fx, np.full((n, Da.shape[2]), offset)
+
+
+def _state(r):
+    return np.concatenate([r.dq, r.q], axis=1)
+
+
+def test_dynamic_steady_cycle_is_periodic_and_tabulates_its_own_strains(model, steady):
+    """The steady cycle starts from ``y0`` and returns to it (the periodic solve with the last
+    iteration's monodromy matrix: measured 4e-15 of the peak state, tol 1e-12); its strain
+    table holds the element strains of that cycle at the subinterval boundaries (one cycle,
+    the end angle 2 pi left out); its propagators are the quasi-static start's, S subintervals."""
+    sol = steady
+    r = sol.result.response
+    y = _state(r)
+    peak = np.abs(y).max()
+    assert np.abs(y[0] - sol.result.y0).max() <= 1e-12 * peak
+    assert np.abs(y[-1] - sol.result.y0).max() <= 1e-12 * peak
+    ang = np.arange(S + 1) * 2 * np.pi / S
+    np.testing.assert_array_equal(sol.strains.angles, ang[:-1])
+    np.testing.assert_array_equal(sol.strains.strains, gs.element_strains(gs._base(model), r.q, ang)[:-1])
+    assert isinstance(sol.propagators, MapOpenLoop) and sol.propagators.subintervals == S
+    assert sol.result.floquet_max_abs < 1.0 and sol.change[0] < gs.FIXED_POINT_TOL
+
+
+def test_fixed_point_starts_from_the_quasi_static_strains(model):
+    """With a tolerance every change meets, the iteration stops after its first iterate, and
+    the change it reports is that iterate's from the quasi-static strains at the boundaries
+    (the start): the element strains of the quasi-static response ``K_structural q = P``."""
+    sol = gs.dynamic_steady_state(model, S, tol=np.inf)
+    assert sol.iterations == [1]
+    ang = np.arange(S + 1) * 2 * np.pi / S
+    base = gs._base(model)
+    start = gs.quasi_static_strains(base, np.mod(ang, 2 * np.pi), model.cfg.operation.crank_speed)
+    first = gs.element_strains(base, sol.result.response.q, ang)
+    assert sol.change[0] == pytest.approx(gs._relative_change(first, start), rel=1e-12)
+    assert sol.change[0] > 100 * gs.FIXED_POINT_TOL          # the start is not the fixed point
+
+
+def test_the_iteration_cap_is_the_number_of_iterations_allowed(model, steady, monkeypatch):
+    """The fixed point that needs n iterations converges with a cap of n and is reported as not
+    converging (NumericalError) with a cap of n - 1."""
+    n = steady.iterations[0]
+    assert 2 < n < gs.FIXED_POINT_MAX
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
+    assert gs.dynamic_steady_state(model, S).iterations == [n]
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
+    with pytest.raises(NumericalError, match="fixed-point iterations"):
+        gs.dynamic_steady_state(model, S)
+
+
+def test_an_unstable_quasi_static_loop_is_reported(model, monkeypatch):
+    """A quasi-static loop with a Floquet multiplier of modulus 1.3 has no periodic steady state
+    to iterate on: refused (the monodromy matrix scaled by 1.3 / max |mu|, a deliberate defect)."""
+    real = MapOpenLoop.monodromy
+
+    def scaled(prop):
+        Phi, yp = real(prop)
+        return Phi * (1.3 / np.max(np.abs(np.linalg.eigvals(Phi)))), yp
+    monkeypatch.setattr(MapOpenLoop, "monodromy", scaled)
+    with pytest.raises(NumericalError, match="unstable"):
+        gs.dynamic_steady_state(model, S)
+
+
+def test_a_non_finite_iterate_is_a_numerical_failure(model, monkeypatch):
+    """An iterate whose held force is not finite is reported as a diverging fixed point
+    (NumericalError, exit 3), not a crash of the linear solve."""
+    monkeypatch.setattr(gs, "geometric_force", lambda *a: np.full((S, model.n_dof), np.nan))
+    with pytest.raises(NumericalError, match="diverges"):
+        gs.dynamic_steady_state(model, S)
+
+
+def test_controlled_dynamic_steady_cycle_applies_its_law_and_is_damped_by_it(model, steady):
+    """Closed by a collocated velocity feedback (g = 1e4, v0 = 20 V): the cycle is periodic
+    under the closed loop (measured 6e-15 of the peak state, tol 1e-12), the voltage held over
+    each subinterval is the law ``Fx y_k + v2`` at its start (measured 8e-17 relative, tol
+    1e-10), the cycle differs from the open loop (measured 4.9 % of the peak) and the added
+    damping lowers the largest Floquet multiplier modulus (measured 0.335 open, 0.186 closed)."""
+    Fx, v2 = _velocity_feedback(model, S)
+    sol = gs.dynamic_steady_state(model, S, control=True, gains=(Fx, v2))
+    assert isinstance(sol.propagators, MapClosedLoop)
+    r = sol.result.response
+    y = _state(r)
+    peak = np.abs(y).max()
+    assert np.abs(y[-1] - sol.result.y0).max() <= 1e-12 * peak
+    assert np.abs(y[0] - sol.result.y0).max() <= 1e-12 * peak
+    law = np.einsum("kij,kj->ki", Fx, y[:-1]) + v2
+    np.testing.assert_allclose(r.voltages[:-1], law, rtol=0, atol=1e-10 * np.abs(law).max())
+    q_open = steady.result.response.q
+    assert np.abs(r.q - q_open).max() > 0.01 * np.abs(q_open).max()
+    assert sol.result.floquet_max_abs < steady.result.floquet_max_abs
+
+
+def test_quasi_static_steps_hold_the_quasi_static_strains_at_their_stages(model):
+    """The transient's start: the quasi-static strains at the Radau stage angles, interpolated
+    linearly from every degree: equal to the strains computed at those angles to the
+    interpolation error (h^2/8 |eps''| with h = 1 degree: measured 8.0e-5 of the peak strain,
+    tol 2e-4)."""
+    qs = gs.QuasiStaticSteps.of(model, STEPS)
+    n = STEPS
+    from native_model.collocation import RADAU_C
+    ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
+    np.testing.assert_allclose(qs.angles, ang, rtol=0, atol=1e-15)
+    want = gs.quasi_static_strains(qs.base, ang, model.cfg.operation.crank_speed)
+    assert np.abs(qs.strains - want).max() <= 2e-4 * np.abs(want).max()
+    assert not qs.propagators.controlled and qs.propagators.subintervals == n
+
+
+def test_dynamic_transient_output_resolution_and_cycle_count(model):
+    """One cycle is a valid transient (zero is not); the output resolution asked for is the
+    response's sampling (6 degrees: 61 samples a cycle)."""
+    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    run = gs.dynamic_transient(qs, 1)
+    assert len(run.iterations) == 1 and run.result.time.shape == (61,)
+    np.testing.assert_allclose(np.degrees(run.result.crank_angle), np.arange(61) * 6.0, rtol=0, atol=1e-9)
+    with pytest.raises(InputError, match="cycles"):
+        gs.dynamic_transient(qs, 0)
+
+
+def test_controlled_dynamic_transient_saturates_at_the_limit(model):
+    """Closed by the velocity feedback with a 20 V offset and limited to 15 V: every applied
+    voltage is within the limit, the steps at which the law exceeds it apply exactly +-15 V
+    and are flagged saturated; open loop (``open_loop``) applies none."""
+    Fx, v2 = _velocity_feedback(model, STEPS)
+    qs = gs.QuasiStaticSteps.of(model, STEPS, gains=(Fx, v2), resolution_deg=6.0)
+    assert qs.propagators.controlled
+    run = gs.dynamic_transient(qs, 2, limit=15.0).result
+    assert np.all(np.abs(run.voltages) <= 15.0)
+    sat = np.asarray(run.saturated, bool)
+    assert sat.any()
+    assert np.all(np.max(np.abs(run.voltages[sat]), axis=1) == 15.0)
+    free = gs.dynamic_transient(qs, 2).result
+    assert np.max(np.abs(free.voltages)) > 15.0               # unlimited, the law exceeds it
+    opened = gs.dynamic_transient(qs.open_loop, 2).result
+    assert not qs.open_loop.propagators.controlled
+    assert np.all(opened.voltages == 0.0) and not np.any(opened.saturated)
