@@ -175,17 +175,41 @@ def mac(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return num / np.outer(np.sum(np.abs(a) ** 2, 0), np.sum(np.abs(b) ** 2, 0))
 
 
-def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
-    """Right/left complex modes and modal matrices of `sys_` at each of its crank angles.
+def tracked_order(lam_prev: np.ndarray, phi_prev: np.ndarray, lam: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Which of the pairs ``(lam, phi)`` ((p,), (N, p): eigenvalues, displacement shapes as
+    columns) continue the previous angle's pairs ``(lam_prev, phi_prev)`` ((r,), (N, r),
+    r <= p): ``col`` with previous pair j -> current pair ``col[j]``.
 
-    Right eigenvectors come from the eigenproblem of ``-A^-1 B`` and left ones, computed
-    independently, from that of its transpose (``chi' = A^-T y``); they are paired by
-    eigenvalue (optimal assignment), so bi-orthogonality (21) is a property of the result,
-    not an identity of its construction. With ``track`` the pairs at each angle are
-    re-ordered to match the previous angle's shapes (MAC of the displacement parts, optimal
-    assignment), so mode r means the same mode all cycle long.
-    """
-    A, B, Q, D, S = first_order(sys_)
+    Optimal assignment by the MAC less the relative eigenvalue distance
+    ``|lambda - lambda_prev| / |lambda_prev|``. The MAC of the displacement shapes alone can
+    favour a far-apart mode: under stiffness damping at 6-degree spacing (S = 60) a 3.7 kHz
+    pair of damping ratio 0.55 has MAC > 0.9 with modes 4/5 at 347 Hz, and a 5.5 kHz pair of
+    ratio 0.81 MAC 0.97 with mode 2 (measured on the paper mesh)."""
+    cost = np.abs(lam[None, :] - lam_prev[:, None]) / np.abs(lam_prev)[:, None] - mac(phi_prev, phi)
+    return linear_sum_assignment(cost)[1]
+
+
+@dataclass(frozen=True)
+class _DensePairs:
+    """Eigenvalues ``lam`` (n, 2N), right and left eigenvectors ``X``, ``Xl`` (n, 2N, 2N) and
+    the number of pairs ``n_pairs`` (n,) as :class:`ComplexModes` orders them, without the
+    modal matrices."""
+
+    lam: np.ndarray
+    X: np.ndarray
+    Xl: np.ndarray
+    n_pairs: np.ndarray
+
+
+def _solve_real(G: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """``G^-1 Z`` for real ``G`` and complex ``Z``, batched, in real arithmetic (one LU)."""
+    k = Z.shape[-1]
+    W = np.linalg.solve(G, np.concatenate([Z.real, Z.imag], axis=-1))
+    return W[..., :k] + 1j * W[..., k:]
+
+
+def _dense_pairs(sys_: System, A: np.ndarray, track: bool) -> _DensePairs:
+    """The eigenpairs of :func:`complex_modes` (`A` of :func:`first_order`)."""
     n, N2 = A.shape[:2]
     N = N2 // 2
     Ssys = state_space(sys_)[0]
@@ -202,14 +226,13 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
     for i in range(n):
         lam, X, npr = _sort_and_normalise(lam_all[i], X_all[i], N)
         if track and prev is not None:
-            k = min(prev.shape[1], npr)
-            m = mac(prev[:, :k], X[N:, 0:2 * npr:2])
-            _, perm = linear_sum_assignment(-m)            # prev pair j -> current pair perm[j]
-            order = list(perm) + [j for j in range(npr) if j not in set(perm)]
+            k = min(len(prev[0]), npr)
+            col = tracked_order(prev[0][:k], prev[1][:, :k], lam[0:2 * npr:2], X[N:, 0:2 * npr:2])
+            order = list(col) + [j for j in range(npr) if j not in set(col)]
             idx = np.arange(N2)
             idx[0:2 * npr:2], idx[1:2 * npr:2] = 2 * np.array(order), 2 * np.array(order) + 1
             lam, X = lam[idx], X[:, idx]
-        prev = X[N:, 0:2 * npr:2]
+        prev = lam[0:2 * npr:2], X[N:, 0:2 * npr:2]
         # left eigenvectors of the positive pair members and the real modes, by eigenvalue
         own = np.r_[np.arange(0, 2 * npr, 2), np.arange(2 * npr, N2)]
         _, col = linear_sum_assignment(np.abs(lam[own, None] - lamL_all[i][None, :]))
@@ -218,8 +241,23 @@ def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
         Ys[i][:, own] = Yo
         Ys[i][:, 1:2 * npr:2] = np.conj(Yo[:, :npr])
         lams[i], Xs[i], n_pairs[i] = lam, X, npr
-    Xl = np.linalg.solve(np.swapaxes(A, 1, 2), Ys)           # chi' = A^-T y (columns)
-    return _with_modal_matrices(sys_, (A, B, Q, D, S), lams, Xs, Xl, n_pairs)
+    return _DensePairs(lams, Xs, _solve_real(np.swapaxes(A, 1, 2), Ys), n_pairs)   # chi' = A^-T y
+
+
+def complex_modes(sys_: System, track: bool = True) -> ComplexModes:
+    """Right/left complex modes and modal matrices of `sys_` at each of its crank angles.
+
+    Right eigenvectors come from the eigenproblem of ``-A^-1 B`` and left ones, computed
+    independently, from that of its transpose (``chi' = A^-T y``); they are paired by
+    eigenvalue (optimal assignment), so bi-orthogonality (21) is a property of the result,
+    not an identity of its construction. With ``track`` the pairs at each angle are
+    re-ordered to continue the previous angle's (:func:`tracked_order`: MAC of the
+    displacement shapes less the eigenvalue distance), so mode r means the same mode all
+    cycle long.
+    """
+    fo = first_order(sys_)
+    d = _dense_pairs(sys_, fo[0], track)
+    return _with_modal_matrices(sys_, fo, d.lam, d.X, d.Xl, d.n_pairs)
 
 
 def _with_modal_matrices(sys_: System, fo, lam, X, Xl, n_pairs) -> ComplexModes:
@@ -449,18 +487,13 @@ def _take(sys_: System, idx) -> System:
                             ("crank_angle", "M", "C", "K", "P", "D_a", "D_s", "K_structural")})
 
 
-def _pairs_matching(cm: ComplexModes, i: int, lam_prev: np.ndarray, phi_prev: np.ndarray):
-    """The pairs of dense modes `cm` at angle `i` that match the pairs ``(lam_prev, phi_prev)``
-    ((r,), (r, N)): optimal assignment over all pairs by MAC less the relative eigenvalue
-    distance (the Euclidean MAC of the displacement shapes alone can favour a far-apart mode,
-    e.g. a heavily damped 5.5 kHz pair over mode 2 under stiffness damping, MAC 0.97):
-    ``(lam, phi, psi)`` of the positive members."""
+def _pairs_matching(cm, i: int, lam_prev: np.ndarray, phi_prev: np.ndarray):
+    """The pairs of the dense modes `cm` (:class:`_DensePairs`) at angle `i` that continue the
+    pairs ``(lam_prev, phi_prev)`` ((r,), (r, N)) by :func:`tracked_order` over all pairs:
+    ``(lam, phi, psi)`` of the positive members (``psi`` at unit norm)."""
     N = phi_prev.shape[1]
     npr = int(cm.n_pairs[i])
-    lam = cm.lam[i, 0:2 * npr:2]
-    cost = np.abs(lam[None, :] - lam_prev[:, None]) / np.abs(lam_prev)[:, None] - mac(phi_prev.T, cm.X[i, N:, 0:2 * npr:2])
-    _, col = linear_sum_assignment(cost)
-    pos = 2 * col
+    pos = 2 * tracked_order(lam_prev, phi_prev.T, cm.lam[i, 0:2 * npr:2], cm.X[i, N:, 0:2 * npr:2])
     return cm.lam[i, pos], cm.X[i, N:, pos], _unit(cm.Xl[i, N:, pos])
 
 
@@ -483,7 +516,8 @@ def _lost(lam, phi, phi_prev, eta) -> np.ndarray:
 def _dense_tracked(sys_: System, idx, lam0: np.ndarray, phi0: np.ndarray):
     """Dense pairs at the angles `idx`, each matched to the previous angle's from the pairs
     ``(lam0, phi0)`` (:func:`_pairs_matching`): ``(lam, phi, psi)``, leading axis ``len(idx)``."""
-    cm = complex_modes(_take(sys_, idx), track=False)
+    sub = _take(sys_, idx)
+    cm = _dense_pairs(sub, first_order(sub)[0], track=False)
     out, prev = [], (lam0, phi0)
     for k in range(len(idx)):
         out.append(_pairs_matching(cm, k, *prev))
@@ -532,7 +566,8 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     anchors = np.arange(0, n, max(1, int(anchor_every)))
     ends = np.append(anchors[1:], n - 1)                  # the check angle of each chain
     checks = np.append(anchors, n - 1)
-    dense = complex_modes(_take(sys_, checks), track=False)
+    at_checks = _take(sys_, checks)
+    dense = _dense_pairs(at_checks, first_order(at_checks)[0], track=False)
     if np.any(dense.n_pairs < r) or r > N // CONTINUE_FRACTION:
         return complex_modes(sys_), Continuation(anchors, dense.lam, (), (), dense=True)
     M, C, K = sys_.M, sys_.C, sys_.K

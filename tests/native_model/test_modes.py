@@ -141,6 +141,35 @@ def test_tracking_keeps_modes_continuous_over_the_cycle(paper_cfg):
         assert np.all(np.diag(m) > 0.9)
 
 
+@pytest.fixture(scope="module")
+def stiffness_damped_S60(paper_cfg):
+    """Stiffness damping at 6-degree spacing (S = 60 mid-angles): high modes heavily damped."""
+    from native_model.parameters import with_overrides
+    cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
+    mid = (np.arange(60) + 0.5) * 2 * np.pi / 60
+    return assemble(build_model(cfg), mid, cfg.operation.crank_speed)
+
+
+def test_tracking_under_stiffness_damping_at_coarse_spacing(stiffness_damped_S60):
+    """Under stiffness damping at S = 60 the displacement shapes of a 3.7 kHz pair of damping
+    ratio 0.55 have MAC > 0.9 with modes 4/5 (347 Hz): tracking by the MAC less the eigenvalue
+    distance stays on the 347 Hz pair all cycle, as the continuation (which steps from eigenpair
+    to eigenpair) does; modes 4/5 stay within 340-355 Hz, their damping ratio below 0.06."""
+    cm = complex_modes(stiffness_damped_S60)
+    f, z = cm.frequencies_hz[:, 0:10:2], cm.damping_ratios[:, 0:10:2]
+    assert np.all((f[:, 3:] > 340.0) & (f[:, 3:] < 355.0)) and np.all(z[:, 3:] < 0.06)
+    cont = continued_modes(stiffness_damped_S60, 5)[0]
+    np.testing.assert_allclose(cm.lam[:, :10], cont.lam, rtol=1e-10)
+
+
+def test_tracking_by_shapes_alone_jumps_to_the_damped_pair(stiffness_damped_S60, monkeypatch):
+    """The check can fail: matching by the MAC alone (the former rule) takes modes 4/5 to the
+    3.7 kHz pair."""
+    monkeypatch.setattr(modes, "tracked_order", lambda lp, pp, lam, phi: modes.linear_sum_assignment(-mac(pp, phi))[1])
+    f = complex_modes(stiffness_damped_S60).frequencies_hz[:, 0:10:2]
+    assert f[:, 3:].max() > 3000.0
+
+
 def test_frozen_linkage_frequencies_converge_at_fourth_order(paper_cfg):
     """With nodes at the patch ends every element is uniform: cubic Hermite error O(h^4).
 
