@@ -20,7 +20,7 @@ functions of the crank angle through each link's angle, rate and acceleration
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -61,6 +61,8 @@ class LinkageModel:
         Per element, the global sensor index of each row of its ``d_s``.
     structure : Structure
         The system matrices as linear combinations of constant sparse matrices.
+    cache : dict
+        Quantities derived from the model once and reused (e.g. :func:`modal_damping_series`).
     """
 
     cfg: Config
@@ -70,6 +72,7 @@ class LinkageModel:
     actuator_of: tuple
     sensor_of: tuple
     structure: "Structure"
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_dof(self) -> int:
@@ -369,7 +372,8 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
     co = st.coefficients(mo, beta)
     M, C, K, Kst = (st.matrix.dense(co[k]) for k in ("M", "C", "K", "K_structural"))
     if damping == "modal":
-        C = C + modal_damping_matrix(M, Kst, ratio)
+        series = modal_damping_series(model)
+        C = C + (ratio * series(mo.crank_angle) if series is not None else modal_damping_matrix(M, Kst, ratio))
     sys_ = System(mo.crank_angle, float(omega), M, C, K, st.load.dense(co["P"])[..., 0],
                   st.actuator.dense(co["D_a"]), np.swapaxes(st.sensor_t.dense(co["D_s"]), 1, 2),
                   Kst, damping, model.dof_names)
@@ -392,6 +396,86 @@ def modal_damping_matrix(M: np.ndarray, K: np.ndarray, ratio: float) -> np.ndarr
     w = np.sqrt(np.clip(w2, 0.0, None))
     LU = L @ U
     return (LU * (2.0 * ratio * w)[:, None, :]) @ np.swapaxes(LU, 1, 2)
+
+
+#: Fourier harmonics of the first try of :func:`modal_damping_series` (doubled once if needed).
+MODAL_DAMPING_HARMONICS = 48
+#: Largest error of the modal damping series at the check angles (midway between samples),
+#: relative to the largest entry: far below every time-discretisation error it enters
+#: (>= 1e-6). Measured on the paper mesh: 4e-13 with 48 harmonics (1.3e-7 with 24).
+MODAL_DAMPING_RTOL = 1e-10
+#: Check angles of the series (midpoints of this many evenly spread sample intervals).
+MODAL_DAMPING_CHECKS = 8
+
+
+@dataclass(frozen=True)
+class PeriodicSeries:
+    """A real matrix function of the crank angle as a truncated Fourier series.
+
+    ``coefficients`` (2H + 1, ...): ``f(theta) = a_0 + sum_h a_h cos(h theta) + b_h sin(h theta)``
+    stacked as ``[a_0, a_1 .. a_H, b_1 .. b_H]``; ``error`` the measured largest error at the
+    check angles relative to the largest entry.
+    """
+
+    coefficients: np.ndarray
+    error: float
+
+    @classmethod
+    def interpolate(cls, samples: np.ndarray) -> tuple:
+        """The trigonometric interpolant of ``samples`` (2H + 1, ...) at the angles
+        ``2 pi j / (2H + 1)``: ``(coefficients, H)``."""
+        n = samples.shape[0]
+        c = np.fft.rfft(samples.reshape(n, -1), axis=0) / n       # (H + 1, m), odd n: no Nyquist term
+        coef = np.concatenate([c[:1].real, 2.0 * c[1:].real, -2.0 * c[1:].imag], axis=0)
+        return coef.reshape((n,) + samples.shape[1:]), (n - 1) // 2
+
+    def __call__(self, theta) -> np.ndarray:
+        """Values at the angles `theta` (rad), shape (n, ...)."""
+        th = np.atleast_1d(np.asarray(theta, float))
+        H = (self.coefficients.shape[0] - 1) // 2
+        h = np.arange(1, H + 1)
+        basis = np.concatenate([np.ones((th.size, 1)), np.cos(np.outer(th, h)), np.sin(np.outer(th, h))], axis=1)
+        shape = self.coefficients.shape
+        return (basis @ self.coefficients.reshape(shape[0], -1)).reshape((th.size,) + shape[1:])
+
+
+def _modal_damping_at(model: LinkageModel, theta: np.ndarray) -> np.ndarray:
+    """Modal damping matrix of unit ratio at `theta`, by eigen-decomposition (speed-independent)."""
+    sys_ = assemble(model, theta, 0.0, damping="none")
+    return modal_damping_matrix(sys_.M, sys_.K_structural, 1.0)
+
+
+def modal_damping_series(model: LinkageModel) -> PeriodicSeries | None:
+    """The modal damping matrix of unit ratio (:func:`modal_damping_matrix`; ``C`` is linear in
+    the ratio) as a Fourier series in the crank angle, built once per model.
+
+    ``M`` and ``K_structural`` are smooth periodic functions of the crank angle (they depend on
+    the link angles only), and so is the matrix function ``2 M (M^-1 K)^(1/2)`` while ``K`` is
+    positive definite: the series converges spectrally. It samples
+    :data:`MODAL_DAMPING_HARMONICS` harmonics (2H + 1 eigen-decompositions), checks the series
+    against the eigen-decomposition midway between samples and doubles ``H`` once if the error
+    exceeds :data:`MODAL_DAMPING_RTOL`; returns None (direct eigen-decomposition at every angle)
+    if it still does (e.g. a linkage with rigid-body modes, where the square root is not smooth).
+    """
+    # M and K_structural depend on the mesh, element constants and kinematics only (not on
+    # extra stiffness terms such as the geometric stiffness): models that share them share it
+    parts = (model.mesh, model.constants, model.fourbar)
+    key = ("modal_damping_series",) + tuple(id(p) for p in parts)
+    if key in model.cache:
+        return model.cache[key][1]
+    series = None
+    for H in (MODAL_DAMPING_HARMONICS, 2 * MODAL_DAMPING_HARMONICS):
+        n = 2 * H + 1
+        coef, _ = PeriodicSeries.interpolate(_modal_damping_at(model, np.arange(n) * 2 * np.pi / n))
+        check = (np.linspace(0, n, MODAL_DAMPING_CHECKS, endpoint=False).astype(int) + 0.5) * 2 * np.pi / n
+        direct = _modal_damping_at(model, check)
+        trial = PeriodicSeries(coef, 0.0)
+        err = float(np.max(np.abs(trial(check) - direct)) / np.max(np.abs(direct)))
+        if err <= MODAL_DAMPING_RTOL:
+            series = PeriodicSeries(coef, err)
+            break
+    model.cache[key] = (parts, series)      # the parts are kept so that their ids stay unique
+    return series
 
 
 def frozen_frequencies_rad(model: LinkageModel, crank_angle) -> np.ndarray:

@@ -66,19 +66,26 @@ class StepMaps:
 
     ``Phi`` (S, 2N, 2N), ``g`` (S, 2N), ``G`` (S, 2N, n_a): ``x_{k+1} = Phi_k x_k + g_k + G_k v``.
     ``stage`` (S, 2, 2N, 2N), ``stage_g`` (S, 2, 2N), ``stage_G`` (S, 2, 2N, n_a): the same for
-    the states at the first two stages (dense output).
+    the states at the first two stages (dense output). ``U`` (S, 3, 2N, 3, n_a): the stage
+    states' maps of the inputs ``u_j`` at each stage j alone (``G = U.sum(axis=3)`` at the last
+    stage), for :func:`closed_loop_maps`; None where not formed.
     """
 
     Phi: np.ndarray
     g: np.ndarray
-    G: np.ndarray
+    G: np.ndarray | None
     stage: np.ndarray
     stage_g: np.ndarray
-    stage_G: np.ndarray
+    stage_G: np.ndarray | None
+    U: np.ndarray | None = None
+
+
+#: Steps per batch of :func:`radau_maps` (keeps the temporaries small: fewer page faults).
+MAPS_CHUNK = 32
 
 
 def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
-    """Step maps from stage matrices.
+    """Step maps from stage matrices (with the stage-input maps ``U``).
 
     Parameters
     ----------
@@ -91,25 +98,88 @@ def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
     """
     S, _, N, _ = M.shape
     na = B.shape[-1]
+    n2 = 2 * N
+    maps = np.empty((S, 3, n2, n2 + 1 + 3 * na))     # stage i state (P_i, Q_i) = maps[:, i] @ {x, 1, u}
+    for s0 in range(0, S, MAPS_CHUNK):
+        k = slice(s0, min(S, s0 + MAPS_CHUNK))
+        _stage_maps(M[k], C[k], K[k], F[k], B[k], h, maps[k])
+    U = maps[..., n2 + 1:].reshape(S, 3, n2, 3, na)
+    G = U.sum(axis=3)                                  # v held: the same input at every stage
+    return StepMaps(maps[:, 2, :, :n2], maps[:, 2, :, n2], G[:, 2],
+                    maps[:, :2, :, :n2], maps[:, :2, :, n2], G[:, :2], U)
+
+
+def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
+    """The stage-state maps of :func:`radau_maps` for a batch of steps, into `out` (S, 3, 2N, ncol)."""
+    S, _, N, _ = M.shape
+    na = B.shape[-1]
+    ncol = 2 * N + 1 + 3 * na
     J = np.empty((S, 3, N, 3, N))
     for i in range(3):
         for j in range(3):
             J[:, i, :, j, :] = h * RADAU_A[i, j] * C[:, i] + h * h * _A2[i, j] * K[:, i]
         J[:, i, :, i, :] += M[:, i]
-    L = np.concatenate([C + h * RADAU_C[None, :, None, None] * K, K], axis=3)    # (S, 3, N, 2N)
-    rhs = np.concatenate([-L, F[..., None], B], axis=3).reshape(S, 3 * N, 2 * N + 1 + na)
-    X = np.linalg.solve(J.reshape(S, 3 * N, 3 * N), rhs).reshape(S, 3, -1)
-    # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] v.  Stage i state (P_i, Q_i) = E_i x + ...
-    ncol = 2 * N + 1 + na
-    P = (h * RADAU_A @ X).reshape(S, 3, N, ncol)
-    Q = (h * h * _A2 @ X).reshape(S, 3, N, ncol)
-    eye = np.eye(N)
-    P[..., :N] += eye
-    Q[..., N:2 * N] += eye
-    Q[..., :N] += h * RADAU_C[None, :, None, None] * eye
-    maps = np.concatenate([P, Q], axis=2)                    # (S, 3, 2N, ncol)
-    return StepMaps(maps[:, 2, :, :2 * N], maps[:, 2, :, 2 * N], maps[:, 2, :, 2 * N + 1:],
-                    maps[:, :2, :, :2 * N], maps[:, :2, :, 2 * N], maps[:, :2, :, 2 * N + 1:])
+    rhs = np.zeros((S, 3, N, ncol))
+    np.negative(C, out=rhs[..., :N])
+    rhs[..., :N] -= h * RADAU_C[None, :, None, None] * K
+    np.negative(K, out=rhs[..., N:2 * N])
+    rhs[..., 2 * N] = F
+    for i in range(3):                                 # the input of each stage alone
+        rhs[:, i, :, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na] = B[:, i]
+    X = np.linalg.solve(J.reshape(S, 3 * N, 3 * N), rhs.reshape(S, 3 * N, ncol)).reshape(S, 3, N * ncol)
+    # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] u.  Stage i state (P_i, Q_i) = E_i x + ...
+    out[:, :, :N] = (h * RADAU_A @ X).reshape(S, 3, N, ncol)
+    out[:, :, N:] = (h * h * _A2 @ X).reshape(S, 3, N, ncol)
+    i = np.arange(N)
+    out[:, :, i, i] += 1.0
+    out[:, :, N + i, N + i] += 1.0
+    out[:, :, N + i, i] += h * RADAU_C[None, :, None]
+
+
+def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray, stages: bool = True) -> StepMaps:
+    """The step maps of `op` under the feedback ``v = Fy_k x(t) + v2_k`` at every stage (gains
+    held over the step, feedback continuous), from the open loop's stage-input maps ``U``.
+
+    The stage inputs ``u_i = Fy x_i + v2`` with stage states ``x_i = E_i x + e_i + U_i u``
+    (``E_i``, ``e_i`` the open loop's stage maps) give ``(I - Fy U) u = Fy (E x + e) + v2``, a
+    3 n_a system per step: the collocation equations with ``C - B F_p`` and ``K - B F_q`` in
+    the stage matrices (a rank-3 n_a update of the stage matrix, Woodbury), without a second
+    solve of size 3N. ``stages=False`` forms the end-of-step maps only.
+
+    Parameters
+    ----------
+    op : StepMaps
+        Open-loop maps with ``U``.
+    Fy : ndarray, shape (S, n_a, 2N)
+    v2 : ndarray, shape (S, n_a)
+    """
+    S, _, n, _, na = op.U.shape
+    U = op.U.reshape(S, 3, n, 3 * na)
+    T = np.eye(3 * na) - (Fy[:, None] @ U).reshape(S, 3 * na, 3 * na)
+    FE = np.empty((S, 3, na, n + 1))
+    FE[:, :2, :, :n] = Fy[:, None] @ op.stage
+    FE[:, 2, :, :n] = Fy @ op.Phi
+    FE[:, :2, :, n] = (Fy[:, None] @ op.stage_g[..., None])[..., 0] + v2[:, None]
+    FE[:, 2, :, n] = (Fy @ op.g[..., None])[..., 0] + v2
+    u = np.linalg.solve(T, FE.reshape(S, 3 * na, n + 1))          # (S, 3 n_a, 2N + 1)
+    Phi = op.Phi + U[:, 2] @ u[..., :n]
+    g = op.g + (U[:, 2] @ u[..., n:])[..., 0]
+    if not stages:
+        return StepMaps(Phi, g, None, None, None, None)
+    stage = op.stage + U[:, :2] @ u[:, None, :, :n]
+    stage_g = op.stage_g + (U[:, :2] @ u[:, None, :, n:])[..., 0]
+    return StepMaps(Phi, g, None, stage, stage_g, None)
+
+
+def compose_steps(Phi: np.ndarray, c: np.ndarray) -> tuple:
+    """The affine maps ``x -> Phi x + c`` of q consecutive steps (axis 1 of ``Phi`` (P, q, n, n)
+    and ``c`` (P, q, n, k): k constant columns, e.g. load and held inputs) composed into one per
+    group P: ``(Phi (P, n, n), c (P, n, k))``, the first step applied first."""
+    P, cc = Phi[:, 0].copy(), c[:, 0].copy()
+    for j in range(1, Phi.shape[1]):
+        cc = Phi[:, j] @ cc + c[:, j]
+        P = Phi[:, j] @ P
+    return P, cc
 
 
 @dataclass(frozen=True)

@@ -52,10 +52,18 @@ from native_model.assembly import (
     point_displacement,
     stiffness_damping_coefficient,
 )
-from native_model.collocation import RADAU_C, FactoredSteps, StateFeedback, lagrange_weights, radau_maps
+from native_model.collocation import (
+    RADAU_C,
+    FactoredSteps,
+    StateFeedback,
+    closed_loop_maps,
+    lagrange_weights,
+    radau_maps,
+)
 from native_model.control import ModalController, design_at, subinterval_midpoints
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, continued_modes, state_space
+from native_model.subinterval_maps import pieces_per_subinterval, subinterval_maps
 
 
 class _Cycle:
@@ -356,7 +364,9 @@ class MapOpenLoop(_Maps):
     propagated exactly by the augmented matrix exponential, responses at the boundaries;
     "radau": the Radau IIA step maps with dense output (``stage`` (S, 2, n, n), ``stage_g``
     (S, 2, n), ``stage_G`` (S, 2, n, n_a) map the step start to the states at the first two
-    stages). The held-input discrete-time plant of the controller design."""
+    stages), or maps of ``steps_per_map`` Radau steps each with every boundary a sample
+    (:mod:`native_model.subinterval_maps`). The held-input discrete-time plant of the
+    controller design."""
 
     scheme: str = "paper"
     stage: np.ndarray | None = None
@@ -364,6 +374,7 @@ class MapOpenLoop(_Maps):
     stage_G: np.ndarray | None = None
     sample_step: np.ndarray | None = None
     sample_weights: np.ndarray | None = None
+    steps_per_map: int = 1
 
     @property
     def dense_periodic(self) -> bool:
@@ -652,10 +663,22 @@ def _physical_outputs(N: int, steps: int):
 
 
 def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w):
-    """Full-path propagators by Radau IIA collocation, ``m`` steps per subinterval."""
+    """Full-path propagators by Radau IIA collocation, ``m`` steps per subinterval (maps of
+    several steps each where the samples allow: :mod:`native_model.subinterval_maps`)."""
     n_steps = S * m
     h = 2 * np.pi / w / n_steps
     N = model.n_dof
+    p = pieces_per_subinterval(S, m, int(round(360.0 / resolution_deg))) if m > 1 else None
+    if p is not None:
+        pm = subinterval_maps(model, S, m, p, w, Fy, v2)
+        out_q, out_dq = _physical_outputs(N, S * p)
+        plant = MapOpenLoop(subintervals=S * p, dt=pm.h, Phi=pm.Phi, gQ=pm.g, GD=pm.G, out_q=out_q,
+                            out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, scheme="radau",
+                            steps_per_map=pm.steps_per_piece)
+        if Fy is None:
+            return plant
+        return MapClosedLoop(plant=plant, Phi_cl=pm.Phi_cl, g_cl=pm.g_cl, Fy=np.repeat(Fy, p, axis=0),
+                             v2=np.repeat(v2, p, axis=0), controller=ctrl, steps_per_subinterval=p)
     t_stage = (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h
     st = assemble(model, (w * t_stage).ravel(), w)
     shp = (n_steps, 3)
@@ -671,8 +694,7 @@ def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv
     if Fy is None:
         return plant
     Fy, v2 = np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0)
-    BF = B @ Fy[:, None]                                  # (n_steps, 3, N, 2N)
-    cl = radau_maps(M, C - BF[..., :N], K - BF[..., N:], F + (B @ v2[:, None, :, None])[..., 0], B, h)
+    cl = closed_loop_maps(op, Fy, v2)
     return MapClosedLoop(plant=plant, Phi_cl=cl.Phi, g_cl=cl.g, Fy=Fy, v2=v2, controller=ctrl,
                          stage_cl=cl.stage, stage_g_cl=cl.stage_g, steps_per_subinterval=m)
 

@@ -131,10 +131,12 @@ DEFAULT_TOLERANCE = 1e-3
 AUTO_FIRST_STEPS = 90
 #: Most doublings of the automatic choice (uncontrolled: 90 ... 720 steps per cycle).
 AUTO_MAX_DOUBLINGS = 3
-#: Most doublings of the controlled case's steps per gain subinterval (1, 2): the held
-#: gains' voltage jumps need ~16 for 1e-3, at a cost the default run does not pay; the
-#: estimate says when the tolerance is not met.
-AUTO_MAX_CONTROLLED_DOUBLINGS = 1
+#: Most doublings of the controlled case's steps per gain subinterval (1, 2, 4, 8): the voltage
+#: jumps of the held law at the subinterval boundaries (gains, saturated voltages) drive the
+#: modes near the subinterval rate (S = 360 at 398 rpm: 2388 Hz, modes 12/13) near resonance;
+#: on the paper example the estimate meets 1e-3 at 8 against 4 (measured: 3.2e-3 at 2 against
+#: 1, 1.9e-3 at 4 against 2, 6.2e-4 at 8 against 4). The estimate says when it is not met.
+AUTO_MAX_CONTROLLED_DOUBLINGS = 3
 
 
 @dataclass(frozen=True)
@@ -150,10 +152,15 @@ class _Run:
 
 
 def _outputs(model: LinkageModel, cfg: Config, per: int):
-    """Coupler-midpoint and sensor operators at the `per` sample angles of one cycle."""
-    angles = np.arange(per) * 2 * np.pi / per
-    return (coupler_midpoint_operator(model, angles),
-            assemble(model, angles, cfg.operation.crank_speed, damping="none").D_s)
+    """Coupler-midpoint and sensor operators at the `per` sample angles of one cycle (formed once
+    per model and sampling: they depend on the mesh, kinematics and sensors only)."""
+    parts = (model.mesh, model.fourbar, model.structure.sensor_t)
+    key = ("study_outputs", per) + tuple(id(p) for p in parts)
+    if key not in model.cache:
+        angles = np.arange(per) * 2 * np.pi / per
+        model.cache[key] = (parts, (coupler_midpoint_operator(model, angles),
+                                    assemble(model, angles, cfg.operation.crank_speed, damping="none").D_s))
+    return model.cache[key][1]
 
 
 def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
@@ -335,7 +342,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         m = {"floquet_max_abs": ss.floquet_max_abs,
              "last_cycle": cycle_metrics(resp.time, run.mid, T).as_dict(),
              "periodic_steady": cycle_metrics(cycle_time, smid, T).as_dict(),
-             "steps_per_cycle": p.subintervals,
+             "steps_per_cycle": p.subintervals * getattr(p.open_loop, "steps_per_map", 1),
              "time_error_estimate": est}
         if dynamic:
             m["geometric_stiffness_fixed_point"] = fixed

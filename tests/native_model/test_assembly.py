@@ -194,3 +194,31 @@ def test_free_linkage_has_five_zero_frequency_modes_which_modal_damping_leaves_u
     v = np.array([1.0 if n.endswith(".X") else 0.0 for n in free.mesh.dof_names])   # shift along X
     assert np.all(np.isfinite(C))
     assert np.abs(C @ v).max() <= 1e-6 * np.abs(C).max() * np.abs(v).max()
+
+
+def test_modal_damping_series_equals_the_eigen_decomposition(paper_cfg):
+    """The modal damping matrix from its Fourier series in the crank angle equals the one from
+    the eigen-decomposition at random angles to MODAL_DAMPING_RTOL of its largest entry (the
+    series converges spectrally: measured 3e-13 with 48 harmonics, 1.4e-5 with 16), and the
+    assembled damping is that matrix times the ratio. The same check fails a series of 8
+    harmonics (the sampled matrix function is smooth but not that smooth: measured 2e-3)."""
+    from native_model.assembly import (
+        MODAL_DAMPING_RTOL,
+        PeriodicSeries,
+        _modal_damping_at,
+        modal_damping_matrix,
+        modal_damping_series,
+    )
+    model = build_model(paper_cfg)
+    series = modal_damping_series(model)
+    assert series is not None and series.error <= MODAL_DAMPING_RTOL
+    th = np.random.default_rng(3).uniform(-4.0, 10.0, 40)
+    ref = assemble(model, th, 0.0, damping="none")
+    direct = modal_damping_matrix(ref.M, ref.K_structural, 1.0)
+    scale = np.abs(direct).max()
+    assert np.abs(series(th) - direct).max() <= MODAL_DAMPING_RTOL * scale
+    ratio = 0.037
+    C = assemble(model, th, 0.0, damping="modal", ratio=ratio).C
+    assert np.abs(C - ref.C - ratio * direct).max() <= MODAL_DAMPING_RTOL * ratio * scale
+    coarse, _ = PeriodicSeries.interpolate(_modal_damping_at(model, np.arange(17) * 2 * np.pi / 17))
+    assert np.abs(PeriodicSeries(coarse, 0.0)(th) - direct).max() > 100 * MODAL_DAMPING_RTOL * scale

@@ -168,3 +168,67 @@ def test_crank_speed_is_a_setting_of_the_propagation(stiff_cfg):
     b = steady_state(precompute(build_model(c2), 45))
     assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-10 * np.abs(b.response.q).max())
     assert a.response.time[-1] == pytest.approx(2 * np.pi / w2)
+
+
+def _paper_stage_system(model, n_steps, w):
+    """Stage matrices of `n_steps` Radau steps of one cycle at crank speed `w`, and the step."""
+    h = 2 * np.pi / w / n_steps
+    st = assemble(model, (w * h * (np.arange(n_steps)[:, None] + RADAU_C[None, :])).ravel(), w)
+    N = model.n_dof
+    shp = (n_steps, 3)
+    return ([getattr(st, a).reshape(shp + (N, N)) for a in ("M", "C", "K")]
+            + [st.P.reshape(shp + (N,)), -st.D_a.reshape(shp + (N, -1))], h)
+
+
+def test_closed_loop_maps_equal_the_collocation_of_the_closed_loop(paper_cfg):
+    """The held-gain closed loop from the open loop's stage-input maps (Woodbury, a 3 n_a system
+    per step) equals the collocation of the closed-loop system itself (``C - B F_p``,
+    ``K - B F_q``, load ``+ B v2`` in the stage matrices): step and stage maps to 1e-10
+    (round-off of the stiff stage systems; measured 9e-12). The check fails a law applied from
+    the step start only (the open loop's G times F): off by 22 %."""
+    from native_model.collocation import closed_loop_maps
+    model = build_model(paper_cfg)
+    (M, C, K, F, B), h = _paper_stage_system(model, 24, paper_cfg.operation.crank_speed)
+    rng = np.random.default_rng(5)
+    N = model.n_dof
+    Fy = rng.normal(size=(24, B.shape[-1], 2 * N)) * 20.0
+    v2 = rng.normal(size=(24, B.shape[-1])) * 100.0
+    op = radau_maps(M, C, K, F, B, h)
+    got = closed_loop_maps(op, Fy, v2)
+    BF = B @ Fy[:, None]
+    want = radau_maps(M, C - BF[..., :N], K - BF[..., N:], F + (B @ v2[:, None, :, None])[..., 0], B, h)
+    for a in ("Phi", "g", "stage", "stage_g"):
+        x, y = getattr(got, a), getattr(want, a)
+        assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), a
+    held = op.Phi + op.G @ Fy
+    assert np.abs(held - want.Phi).max() > 1e-2 * np.abs(want.Phi).max()
+
+
+def test_subinterval_maps_are_the_products_of_the_step_maps(paper_cfg):
+    """A piece's maps (open loop with the input held, and closed loop) are the products of its
+    Radau steps' maps, formed batch by batch: equal to the step-by-step products to 1e-10
+    (measured 1e-15: the same products). The check fails pieces that start one step late (load
+    part off by 9 %)."""
+    from native_model.collocation import closed_loop_maps
+    from native_model.subinterval_maps import SUBINTERVAL_CHUNK, subinterval_maps
+    model = build_model(paper_cfg)
+    w = paper_cfg.operation.crank_speed
+    S, m, p = SUBINTERVAL_CHUNK + 4, 4, 2                 # two batches, 2 pieces of 2 steps each
+    rng = np.random.default_rng(6)
+    N, na = model.n_dof, len(paper_cfg.actuators)
+    Fy, v2 = rng.normal(size=(S, na, 2 * N)) * 20.0, rng.normal(size=(S, na)) * 100.0
+    got = subinterval_maps(model, S, m, p, w, Fy, v2)
+    sysm, h = _paper_stage_system(model, S * m, w)
+    op = radau_maps(*sysm, h)
+    cl = closed_loop_maps(op, np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0), stages=False)
+    assert got.h == pytest.approx(2 * h) and got.steps_per_piece == 2 and got.Phi.shape[0] == S * p
+
+    def product(j, shift=0):
+        a, b = 2 * j + shift, 2 * j + 1 + shift
+        return (op.Phi[b] @ op.Phi[a], op.Phi[b] @ op.g[a] + op.g[b], op.Phi[b] @ op.G[a] + op.G[b],
+                cl.Phi[b] @ cl.Phi[a], cl.Phi[b] @ cl.g[a] + cl.g[b])
+    for j in (0, 17, 2 * SUBINTERVAL_CHUNK + 1, S * p - 1):
+        for x, y in zip((got.Phi[j], got.g[j], got.G[j], got.Phi_cl[j], got.g_cl[j]), product(j)):
+            assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), j
+    late = product(5, shift=1)
+    assert np.abs(got.g[5] - late[1]).max() > 1e-2 * np.abs(late[1]).max()
