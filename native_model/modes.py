@@ -35,13 +35,18 @@ from scipy.optimize import linear_sum_assignment
 from native_model.assembly import LinkageModel, System, assemble
 from native_model.errors import NumericalError
 
-# A frozen omega^2 below this fraction of the largest is a singular stiffness (a rigid-body or
-# mechanism mode) whatever its sign: eigh's round-off of a zero eigenvalue is ~eps * omega_max^2
-# (measured 3e-16 on the unsupported paper linkage, either sign), and the smallest physical
-# omega^2 falls with the mesh as omega_max^2 grows: 3.9e-6 of the largest on the paper mesh,
-# 7e-11 on mesh 32, 1.3e-12 on mesh 32 without rotary inertia (the cross-check's finest,
-# measured). 1e3 eps = 2.2e-13 lies between that and the round-off.
-SINGULAR_RTOL = 1e3 * np.finfo(float).eps
+# A frozen omega^2 at or below this fraction of the largest is round-off of a zero eigenvalue
+# (a rigid-body or mechanism mode: singular stiffness), whatever its sign. eigh's rounding
+# level is eps times the norm of its symmetric problem L^-1 K L^-T, i.e. eps * omega_max^2:
+# the five zero eigenvalues of the unsupported linkage come out within 0.4 eps * omega_max^2,
+# either sign, at meshes paper, 8, 16, 32 and 64 with and without rotary inertia (N = 30 ..
+# 612, not growing with N; measured). The smallest physical omega^2 falls with the mesh as
+# omega_max^2 grows (nodes at the patch ends): 5.4e-6 of the largest on the paper mesh; without
+# rotary inertia 1.3e-12 (5800 eps) on mesh 32, 4.1e-13 (1850 eps) on mesh 64, 3.7e-14 (167 eps)
+# on mesh 128, whose first three frequencies are mesh 32's to 8.5e-5 (mesh 64's to 6e-8: the
+# rounding grows with the conditioning, measured). 10 eps lies 25x above the round-off of a
+# zero eigenvalue and 17x below mesh 128 (the former 1e3 eps refused mesh 128).
+SINGULAR_RTOL = 10 * np.finfo(float).eps
 
 
 @dataclass(frozen=True)

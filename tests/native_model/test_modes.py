@@ -223,31 +223,47 @@ def test_frozen_modes_of_an_unsupported_linkage_are_refused(paper_cfg):
 
 def test_a_singular_frozen_stiffness_is_refused_whatever_the_sign_of_its_round_off(paper_cfg, monkeypatch):
     """The unsupported linkage's zero eigenvalues come out of eigh as round-off of either sign
-    (+-3e-5 against omega_max^2 = 1.1e11, measured). Shifted by c M with c = 1e-2 (so every
-    one is positive, c / omega_max^2 = 9e-14), the stiffness is still singular to working
-    precision and is refused; the same shift of the supported linkage is accepted and moves
-    each omega^2 by exactly c (a shift of K by c M moves the spectrum of (K, M) by c)."""
+    (within 0.4 eps omega_max^2, measured). Shifted by c M with c = 2 eps omega_max^2 (so every
+    one is positive and of the size of round-off), the stiffness is still singular to working
+    precision and is refused; the same shift of the supported linkage is accepted and moves each
+    omega^2 by c (a shift of K by c M moves the spectrum of (K, M) by c) to within round-off."""
     from dataclasses import replace
+
+    import scipy.linalg
 
     import native_model.modes as modes_module
     from native_model.errors import NumericalError
     from native_model.mesh import build_mesh
-    c = 1e-2
+    eps = np.finfo(float).eps
     production = modes_module.assemble
+    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    s = production(free, [0.3], 0.0, damping="none")
+    c = 2 * eps * scipy.linalg.eigh(s.K_structural[0], s.M[0], eigvals_only=True)[-1]
 
     def shifted(*args, **kw):
         s = production(*args, **kw)
         return replace(s, K_structural=s.K_structural + c * s.M)
 
-    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
     supported = build_model(paper_cfg)
     w2 = (2 * np.pi * frozen_modes(supported, [0.3])[0].frequencies_hz) ** 2
     monkeypatch.setattr(modes_module, "assemble", shifted)
     with pytest.raises(NumericalError, match="singular"):
         frozen_modes(free, [0.3])
     w2c = (2 * np.pi * frozen_modes(supported, [0.3])[0].frequencies_hz) ** 2
-    # round-off of omega^2 ~ eps omega_max^2 = 2.4e-5 on the paper mesh; the shift is 1e-2
-    assert np.max(np.abs(w2c - w2 - c)) <= 1e3 * np.finfo(float).eps * w2[-1]
+    # round-off of omega^2 ~ eps omega_max^2: the two eigh calls differ by up to 2.4 of it (measured)
+    assert np.max(np.abs(w2c - w2 - c)) <= 10 * eps * w2[-1]
+
+
+def test_a_mesh_of_128_elements_per_link_is_not_taken_for_singular(paper_cfg):
+    """Mesh 128 without rotary inertia: the smallest omega^2 is 3.7e-14 of the largest (167 eps,
+    measured; the former threshold of 1e3 eps refused it), physical: its first three frequencies
+    are mesh 32's (converged there: mesh 64 agrees to 6e-8) to 2e-4 (measured 8.5e-5, eigh's
+    rounding at this conditioning)."""
+    from native_model.parameters import with_overrides
+
+    cfg = with_overrides(paper_cfg, model={"rotary_inertia": False})
+    f128, f32 = (frozen_modes(build_model(cfg, m), [0.0], 3)[0].frequencies_hz for m in (128, 32))
+    np.testing.assert_allclose(f128, f32, rtol=2e-4)
 
 
 def test_the_cross_checks_finest_mesh_is_not_taken_for_singular(paper_cfg):
