@@ -14,6 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from crosscheck.commands._common import add_config_option, config_of
 from crosscheck.outputs import print_json, to_jsonable, write_atomic
 from native_model.errors import InputError
@@ -158,19 +160,29 @@ def figures(res: dict, series: dict, out: Path) -> list[Path]:
     made = []
     show = [n for n in ("uncontrolled", "paper_clipped", "ff_lqr", "mpc", "observer_mpc") if n in series["native"]]
     plants = list(series)
-    fig, axes = plt.subplots(2, len(plants), figsize=(5 * len(plants), 6), sharex=True, squeeze=False)
+    period = 60.0 / res["settings"]["crank_speed_rpm"]
+    fig, axes = plt.subplots(3, len(plants), figsize=(5 * len(plants), 8), squeeze=False)
     for j, p in enumerate(plants):
         for name in show:
             if name not in series[p]:
                 continue
             r = series[p][name]
+            t, mid = r["time"], r["coupler_mid"] * 1e3
+            last = t >= t[-1] - period * (1 - 1e-9)
+            angle = (t[last] - t[last][0]) / period * 360.0
             for i in range(2):
-                axes[i, j].plot(r["time"], r["coupler_mid"][:, i] * 1e3, lw=0.8, label=res["labels"][name])
-        axes[0, j].set_title(p)
-        axes[1, j].set_xlabel("time (s)")
+                axes[i, j].plot(angle, mid[last, i], lw=0.8, label=res["labels"][name])
+            cyc = np.minimum((t / period * (1 - 1e-12)).astype(int), int(round(t[-1] / period)) - 1)
+            peaks = [np.max(np.abs(mid[cyc == c])) for c in range(cyc[-1] + 1)]
+            axes[2, j].plot(np.arange(1, len(peaks) + 1), peaks, "o-", ms=3, lw=0.8)
+        axes[0, j].set_title(f"{p}: steady (last) cycle")
+        axes[1, j].set_xlabel("crank angle (deg)")
+        axes[2, j].set_xlabel("cycle from the paper's start")
     axes[0, 0].set_ylabel("X (mm)")
     axes[1, 0].set_ylabel("Y (mm)")
+    axes[2, 0].set_ylabel("joint peak of the cycle (mm)")
     axes[0, -1].legend(fontsize=7)
+    fig.tight_layout()
     made.append(save(fig, out / "responses.png"))
     lim = res["settings"]["actuator_limit_V"]
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
