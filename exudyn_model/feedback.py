@@ -44,6 +44,10 @@ from native_model.errors import InputError, NumericalError
 FD_RELATIVE_STEP = 1e-7
 FD_MINIMUM_SIZE = 1e-2
 TWO_PI = 2.0 * math.pi
+#: A crank angle within this fraction of the cycle of a subinterval boundary is on it: far
+#: above the round-off of an angle of a few cycles (1e-15 of the cycle), far below an Exudyn
+#: step (1e-4 of the cycle at 2160 steps).
+BOUNDARY_TOL = 1e-9
 
 
 class FeedbackLaw(Protocol):
@@ -64,7 +68,12 @@ class PeriodicStateFeedback:
 
     ``v = clip(gains[k] @ [qdot, q] + offsets[k], -limit, limit)`` with ``k`` the crank-angle
     subinterval, ``k = floor(S mod(theta, 2 pi) / (2 pi))`` (the gain set is held over its
-    subinterval, as in the native closed loop).
+    subinterval, as in the native closed loop). A crank angle on a boundary (within
+    :data:`BOUNDARY_TOL` of it, relative) belongs to the subinterval that ends there: the
+    implicit step that ends on it lies in that subinterval. (A plain floor let the round-off
+    of the angle pick either side at the steps ending on boundaries, differently from cycle
+    to cycle: the paper's loop on Exudyn then never became periodic, its cycle-start
+    velocities jumping by half their range.)
 
     Parameters
     ----------
@@ -105,9 +114,14 @@ class PeriodicStateFeedback:
         return self.gains.shape[2]
 
     def subinterval(self, crank_angle: float) -> int:
-        """Index of the gain set held at `crank_angle` (rad)."""
+        """Index of the gain set held at `crank_angle` (rad); a boundary belongs to the
+        subinterval that ends there."""
         S = self.gains.shape[0]
-        return math.floor((float(crank_angle) % TWO_PI) / TWO_PI * S) % S
+        x = (float(crank_angle) % TWO_PI) / TWO_PI * S
+        b = round(x)
+        if abs(x - b) <= BOUNDARY_TOL * S:
+            return (b - 1) % S
+        return math.floor(x) % S
 
     def _raw(self, crank_angle, x):
         k = self.subinterval(crank_angle)

@@ -33,14 +33,35 @@ def native_gains(cfg):
     return Fx, v2
 
 
+def test_steps_ending_on_a_boundary_get_the_subinterval_they_lie_in():
+    """The crank angles of the integrator's step ends, ``omega n dt`` over ten cycles: every
+    step ending on a subinterval boundary lies in the subinterval before it, in every cycle
+    (S = 360, 6 steps each). A plain floor of the angle picks the side by round-off, and
+    differently from cycle to cycle (the check can fail)."""
+    S, steps = 360, 6
+    law = em.PeriodicStateFeedback(np.zeros((S, 1, 2)), np.zeros((S, 1)))
+    T = 60.0 / 398.0
+    omega, dt = 2 * np.pi / T, T / (S * steps)
+    n = np.arange(1, 10 * S * steps + 1)
+    theta = omega * (n * dt)
+    on = n % steps == 0
+    k = np.array([law.subinterval(a) for a in theta[on]])
+    np.testing.assert_array_equal(k, (n[on] // steps - 1) % S)
+    inside = np.array([law.subinterval(a) for a in theta[~on]])
+    np.testing.assert_array_equal(inside, (n[~on] // steps) % S)
+    floor = np.floor(np.mod(theta[on], 2 * np.pi) / (2 * np.pi) * S).astype(int) % S
+    assert 0 < np.sum(floor != k) < floor.size
+
+
 def test_periodic_law_holds_its_gain_set_and_clips():
-    """Subinterval k = floor(S theta / 2 pi) of the wrapped angle; saturated voltages are
-    clipped and their Jacobian rows vanish."""
+    """Subinterval k = floor(S theta / 2 pi) of the wrapped angle (a boundary belongs to
+    the subinterval that ends there); saturated voltages are clipped and their Jacobian rows
+    vanish."""
     S, na, n = 4, 2, 3
     gains = np.arange(S * na * n, dtype=float).reshape(S, na, n)
     offsets = np.array([[0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.0, 0.0]])
     law = em.PeriodicStateFeedback(gains, offsets, limit=10.0)
-    assert [law.subinterval(a) for a in (0.0, 1.6, np.pi, 2 * np.pi + 0.1, -0.1)] == [0, 1, 2, 0, 3]
+    assert [law.subinterval(a) for a in (0.0, 1.6, np.pi, 2 * np.pi + 0.1, -0.1, 0.1)] == [3, 1, 1, 0, 3, 0]
     x = np.array([0.1, 0.0, 0.0])
     v = law.voltages(0.0, 1.6, x)                     # gains[1] @ x + offsets[1]
     np.testing.assert_allclose(v, [0.6 + 1.0, 0.9 - 1.0], rtol=1e-14)
@@ -149,8 +170,10 @@ def test_native_gains_reproduce_the_controller_callback(cfg, native_gains):
     r = em.simulate_closed_loop(cfg, Fx, v2, limit=lim, cycles=SHORT)
     assert np.abs(r.actuator_voltages).max() == pytest.approx(lim)     # saturates
 
+    held = em.PeriodicStateFeedback(Fx, v2, lim)
+
     def callback(t, theta, q, qdot):
-        k = int(np.floor(np.mod(theta, 2 * np.pi) / (2 * np.pi) * Fx.shape[0])) % Fx.shape[0]
+        k = held.subinterval(theta)             # the same gain set (the boundary rule)
         return np.clip(Fx[k] @ np.concatenate([qdot, q]) + v2[k], -lim, lim)
 
     rc = em.simulate(cfg, cycles=SHORT, controller=callback)
