@@ -131,12 +131,15 @@ DEFAULT_TOLERANCE = 1e-3
 AUTO_FIRST_STEPS = 90
 #: Most doublings of the automatic choice (uncontrolled: 90 ... 720 steps per cycle).
 AUTO_MAX_DOUBLINGS = 3
-#: Most doublings of the controlled case's steps per gain subinterval (1, 2, 4, 8): the voltage
-#: jumps of the held law at the subinterval boundaries (gains, saturated voltages) drive the
-#: modes near the subinterval rate (S = 360 at 398 rpm: 2388 Hz, modes 12/13) near resonance;
-#: on the paper example the estimate meets 1e-3 at 8 against 4 (measured: 3.2e-3 at 2 against
-#: 1, 1.9e-3 at 4 against 2, 6.2e-4 at 8 against 4). The estimate says when it is not met.
-AUTO_MAX_CONTROLLED_DOUBLINGS = 3
+#: Radau steps per gain subinterval of the controlled case's first try (doubled until the
+#: estimate meets the tolerance). The voltage jumps of the held law at the subinterval
+#: boundaries (gains, saturated voltages) drive the modes near the subinterval rate (S = 360
+#: at 398 rpm: 2388 Hz, modes 12/13) near resonance, which one or two steps per subinterval
+#: do not resolve: on the paper example 2 against 1 gives 3.2e-3, 4 against 2 1.7e-3, 8
+#: against 4 6.2e-4 (the estimate meets 1e-3 there; 16 against 8: 8.7e-5).
+AUTO_FIRST_CONTROLLED_STEPS = 4
+#: Most doublings of the controlled case's steps per gain subinterval (4, 8, 16).
+AUTO_MAX_CONTROLLED_DOUBLINGS = 2
 
 
 @dataclass(frozen=True)
@@ -239,8 +242,10 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     """Run a case at two step sizes (half and full): ``(fine run, estimate)``.
 
     Adaptive (Radau, full path, no given `subintervals`): the steps are doubled until the
-    transient's estimate meets `tolerance` (controlled: steps per gain subinterval 1, 2, 4,
-    ...; the gains are designed once); the steady cycles are solved for the last two.
+    transient's estimate meets `tolerance` (controlled: steps per gain subinterval 4, 8, 16;
+    the gains are designed once); the steady cycles are solved for the last two. Given
+    `subintervals`: the uncontrolled steps are ``S/2`` and ``S``, the controlled steps per
+    gain subinterval 1 and 2.
     """
     S_ctrl = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     radau = scheme == "radau" and path == "full"
@@ -249,8 +254,8 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
 
     def build(level):
         if radau and on:
-            return precompute(model, S_ctrl, control=True, steps_per_subinterval=2 ** level,
-                              design=design)
+            m = AUTO_FIRST_CONTROLLED_STEPS * 2 ** level if adaptive else 2 ** level
+            return precompute(model, S_ctrl, control=True, steps_per_subinterval=m, design=design)
         if radau:
             n = AUTO_FIRST_STEPS * 2 ** level if subintervals is None else (max(4, S_ctrl // 2), S_ctrl)[level]
             return precompute(model, n, scheme="radau")
@@ -287,9 +292,10 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     control : {"off", "on", "both"}
     cycles, subintervals : int or None
         Defaults from ``cfg.simulation``. With the Radau scheme and no `subintervals`, the
-        uncontrolled steps per cycle (and the controlled steps per gain subinterval) are
-        doubled until the estimate meets `tolerance`; with `subintervals` given (uncontrolled)
-        the steps are ``subintervals/2`` and ``subintervals``.
+        uncontrolled steps per cycle (from 90) and the controlled steps per gain subinterval
+        (from 4) are doubled until the estimate meets `tolerance`; with `subintervals` given
+        the uncontrolled steps are ``subintervals/2`` and ``subintervals``, the controlled
+        steps per gain subinterval 1 and 2.
     path : {"full", "modal"}
         Full-state reference or the paper's truncated modal path (always the paper scheme).
     scheme : {"radau", "paper"}
