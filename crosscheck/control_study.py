@@ -57,7 +57,7 @@ from native_model.periodic_plant import (
     sensor_output,
     strain_energy_factor,
 )
-from native_model.simulation import coupler_midpoint_operator, march, precompute
+from native_model.simulation import Propagation, coupler_midpoint_operator, march, precompute
 
 
 @dataclass(frozen=True)
@@ -253,7 +253,7 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
     ff_lqr = {"r": r_ff, "gain": gain_ff, "ff": ff, "law": LinearLaw(gain_ff.K, y_ff, ff.v)}
     opt = bounds.get(limit) or min_peak(cyc, limit)
     mpc_ref = (periodic_state(coarse, opt.v)[:-1], opt.v)
-    ctrl = precompute(build_model(paper_cfg, "paper"), S, control=True, path="full").controller
+    ctrl = precompute(build_model(paper_cfg, "paper"), Propagation.of(paper_cfg, S, control=True)).controller
     return Design(cfg, st, model, fine, coarse, C_mid, Q, open_peak, bounds, rms_bounds, whole, lqr,
                   ff_lqr, mpc_ref, (ctrl.Fx, ctrl.v2), timings, operating, strains)
 
@@ -602,7 +602,8 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
     t0 = time.perf_counter()
     if name.startswith("paper"):
         lim = limit if name == "paper_clipped" else None
-        prop = precompute(plant.model, S, control=True, path="full", gains=paper_gains_on(d, plant.model))
+        prop = precompute(plant.model, Propagation.of(plant.model.cfg, S, control=True,
+                                                      gains=paper_gains_on(d, plant.model)))
         r = march(prop, st.cycles, lim)
         # the response's own sample grid (boundaries or dense output)
         Cq = coupler_midpoint_operator(plant.model, np.mod(r.crank_angle, 2 * np.pi))

@@ -34,7 +34,7 @@ from native_model.geometric import FIXED_POINT_TOL, QuasiStaticSteps, dynamic_st
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
-from native_model.simulation import march, precompute, steady_state
+from native_model.simulation import Propagation, march, precompute, steady_state
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ def native_steady_cycle(model, steps: int):
         sol = dynamic_steady_cycle(model, steps)
         return sol.propagators, sol.result, {"iterations": sol.iterations[0], "strain_change": sol.change[0],
                                              "tolerance": FIXED_POINT_TOL}
-    prop = precompute(model, steps)
+    prop = precompute(model, Propagation.of(model.cfg, steps))
     return prop, steady_state(prop), None
 
 
@@ -427,7 +427,7 @@ def paper_mesh_controller(cfg: Config, S: int):
     ``exudyn_model.PeriodicStateFeedback(Fx, v2, cfg.control.actuator_limit_V)``.
     """
     model = build_model(cfg, "paper")
-    ctrl = precompute(model, S, control=True, path="full").controller
+    ctrl = precompute(model, Propagation.of(cfg, S, control=True)).controller
     return model, ctrl.Fx, ctrl.v2
 
 
@@ -536,7 +536,7 @@ def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
         qs = QuasiStaticSteps.of(plant, Sp, gains, resolution_deg=res)
         runs = (("controlled", qs, limit), ("uncontrolled", qs.open_loop, None))
     else:
-        prop = precompute(plant, Sp, path="full", control=True, gains=gains, resolution_deg=res)
+        prop = precompute(plant, Propagation.of(plant.cfg, Sp, control=True, gains=gains, resolution_deg=res))
         runs = (("controlled", prop, limit), ("uncontrolled", prop.open_loop, None))
     for name, p, lim in runs:
         fixed = None

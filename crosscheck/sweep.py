@@ -221,10 +221,10 @@ def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
     """Largest Floquet multiplier of each case, also where the loop is unstable (a failed
     study still has a place on the stability chart)."""
     from native_model.assembly import build_model
-    from native_model.simulation import precompute
+    from native_model.simulation import Propagation, precompute
 
     S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
-    prop = precompute(build_model(cfg), S, control=spec.control != "off", path="full", scheme=spec.scheme)
+    prop = precompute(build_model(cfg), Propagation.of(cfg, S, control=spec.control != "off", scheme=spec.scheme))
     out = {}
     for name in cases(spec.control):
         on = name == "controlled"

@@ -302,8 +302,8 @@ def simulate_closed_loop(cfg: Config, gains, offsets, *, limit: float | None = N
     ``v(t) = clip(Fx_k [qdot; q] + v2_k, -limit, limit)`` with ``k`` the subinterval of the
     crank angle among ``S`` equal ones, ``q, qdot`` the elastic state at the native paper-mesh
     DOF (names and order of :func:`exudyn_model.native_dof_names`, i.e. the native KED model's)
-    measured on the Exudyn mesh. These are the gains the native ``precompute(gains=(Fx, v2))``
-    takes, so any periodic controller designed on the native model (pole placement, LQR,
+    measured on the Exudyn mesh. These are the gains the native propagation takes
+    (``Propagation.of(cfg, control=True, gains=(Fx, v2))``), so any periodic controller designed on the native model (pole placement, LQR,
     feedforward as ``Fx = 0``) runs on the Exudyn plant unchanged. The law is evaluated inside
     every Newton iteration with its exact Jacobian (:mod:`exudyn_model.feedback`); the start
     and damping are those of :func:`simulate`.

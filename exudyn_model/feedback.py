@@ -6,7 +6,8 @@ actuator voltages and gives their derivative ``dv/dx``:
 
 * :class:`PeriodicStateFeedback` — gains ``Fx_k`` and offsets ``v2_k`` held over the ``S``
   equal crank-angle subintervals, ``v = clip(Fx_k x + v2_k, -limit, limit)``: the form of the
-  native ``precompute(gains=(Fx, v2))``. Zero gains with offsets are constant voltages.
+  native given gains (``Propagation.of(cfg, control=True, gains=(Fx, v2))``). Zero gains with
+  offsets are constant voltages.
 * :class:`CallableFeedback` — any ``controller(t, crank_angle, q, qdot)``; its derivative is
   taken by forward differences.
 

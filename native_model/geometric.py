@@ -43,6 +43,7 @@ from native_model.simulation import (
     FactoredOpenLoop,
     MapClosedLoop,
     MapOpenLoop,
+    Propagation,
     Propagator,
     Response,
     SteadyState,
@@ -233,17 +234,18 @@ class _Angles:
     crank_angle: np.ndarray
 
 
-def _quasi_static_start(model: LinkageModel, S: int, precompute_kw: dict):
+def _quasi_static_start(model: LinkageModel, S: int, settings: dict):
     base = _base(model)
-    ang = _boundary_angles(S)
-    table = StrainTable(ang[:-1], quasi_static_strains(base, ang[:-1], base.cfg.operation.crank_speed))
     # the fixed point works on the paper scheme's per-subinterval maps (held force per subinterval)
-    prop = precompute(with_strains(base, table), S, **{"scheme": "paper", **precompute_kw})
+    st = Propagation.of(base.cfg, S, **{"scheme": "paper", **settings})
+    ang = _boundary_angles(S)
+    table = StrainTable(ang[:-1], quasi_static_strains(base, ang[:-1], st.crank_speed))
+    prop = precompute(with_strains(base, table), st)
     return base, ang, table, prop, _Correction.of(base, prop, table)
 
 
 def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FIXED_POINT_TOL,
-                         **precompute_kw) -> DynamicSolution:
+                         **settings) -> DynamicSolution:
     """Steady cycle with the geometric stiffness of its own strains (the fixed point).
 
     The propagators are those of the quasi-static model (built once); the difference of the
@@ -251,8 +253,8 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     ``-(K_G(eps) - K_G(eps_qs)) q`` from the previous iterate, held over each subinterval. At
     the fixed point this is the dynamic model (to the O(dt^2) of the subinterval scheme).
     Each iteration is a periodic solve with the fixed monodromy matrix; it stops when the
-    boundary strains change by less than `tol` of their peak. `precompute_kw` go to
-    :func:`native_model.simulation.precompute` (``control``/``gains``: the unsaturated
+    boundary strains change by less than `tol` of their peak. `settings` go to
+    :meth:`native_model.simulation.Propagation.of` (``control``/``gains``: the unsaturated
     closed loop).
 
     Raises
@@ -260,7 +262,7 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     NumericalError
         If the strains change by more than `tol` after :data:`FIXED_POINT_MAX` iterations.
     """
-    base, ang, qs, prop, corr = _quasi_static_start(model, int(subintervals), precompute_kw)
+    base, ang, qs, prop, corr = _quasi_static_start(model, int(subintervals), settings)
     Phi_T, _ = prop.monodromy()
     mu = np.linalg.eigvals(Phi_T)
     if np.max(np.abs(mu)) >= 1.0:
@@ -316,16 +318,16 @@ def dynamic_steady_cycle(model: LinkageModel, steps: int, tol: float = FIXED_POI
         or the loop is unstable.
     """
     base = _base(model)
-    w = base.cfg.operation.crank_speed
-    n = int(steps)
+    settings = Propagation.of(base.cfg, steps)
+    n = settings.subintervals
     ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
-    table = [StrainTable(ang, quasi_static_strains(base, ang, w))]
+    table = [StrainTable(ang, quasi_static_strains(base, ang, settings.crank_speed))]
     current = with_strains(base, lambda motion: table[0](motion))
     for it in range(1, FIXED_POINT_MAX + 1):
-        prop = precompute(current, n)
+        prop = precompute(current, settings)
         if not isinstance(prop, FactoredOpenLoop):
             raise InputError("the Radau dynamic steady cycle needs sparse damping (none or stiffness), "
-                             f"got {base.cfg.model.damping!r}", "model.damping")
+                             f"got {settings.damping!r}", "model.damping")
         ss = steady_state(prop)
         new = element_strains(base, _stage_displacements(prop, ss.y0), ang)
         change = _relative_change(new, table[0].strains)
@@ -355,18 +357,19 @@ class QuasiStaticSteps:
     def of(cls, model: LinkageModel, steps: int, gains: tuple | None = None,
            resolution_deg: float = OUTPUT_RESOLUTION_DEG) -> QuasiStaticSteps:
         """The steps of `model`'s quasi-static linearisation, `steps` per cycle (``gains``
-        and the output resolution as in :func:`native_model.simulation.precompute`)."""
+        and the output resolution as in :meth:`native_model.simulation.Propagation.of`)."""
         base = _base(model)
-        n = int(steps)
+        settings = Propagation.of(base.cfg, steps, control=gains is not None, gains=gains,
+                                  resolution_deg=resolution_deg)
+        n = settings.subintervals
         ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
         deg = np.arange(360) * 2 * np.pi / 360
-        table = StrainTable(deg, quasi_static_strains(base, deg, base.cfg.operation.crank_speed))
+        table = StrainTable(deg, quasi_static_strains(base, deg, settings.crank_speed))
         eps = table(_Angles(ang))
-        prop = precompute(with_strains(base, StrainTable(ang, eps)), n, resolution_deg=resolution_deg,
-                          **({"control": True, "gains": gains} if gains is not None else {}))
+        prop = precompute(with_strains(base, StrainTable(ang, eps)), settings)
         if not isinstance(prop, FactoredOpenLoop | FactoredClosedLoop):
             raise InputError("the Radau dynamic transient needs sparse damping (none or stiffness), "
-                             f"got {base.cfg.model.damping!r}", "model.damping")
+                             f"got {settings.damping!r}", "model.damping")
         return cls(base, ang, eps, prop)
 
     @property
@@ -412,7 +415,7 @@ def dynamic_transient(qs: QuasiStaticSteps, cycles: int, limit: float | None = N
 
 
 def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: float | None = None,
-                  tol: float = FIXED_POINT_TOL, **precompute_kw) -> DynamicSolution:
+                  tol: float = FIXED_POINT_TOL, **settings) -> DynamicSolution:
     """March `cycles` cycles from the zero elastic state with the geometric stiffness of the
     response's own strains, cycle by cycle.
 
@@ -427,7 +430,7 @@ def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: fl
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
     S = int(subintervals)
-    base, ang, qs, prop, corr = _quasi_static_start(model, S, precompute_kw)
+    base, ang, qs, prop, corr = _quasi_static_start(model, S, settings)
 
     def one_pass(y0, p):
         r = march(p, 1, limit, y0=y0)

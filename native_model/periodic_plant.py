@@ -23,7 +23,7 @@ import numpy as np
 
 from native_model.assembly import LinkageModel, assemble
 from native_model.errors import InputError, NumericalError
-from native_model.simulation import coupler_midpoint_operator, precompute
+from native_model.simulation import Propagation, coupler_midpoint_operator, precompute
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class HeldInputMaps:
 
 def held_input_maps(model: LinkageModel, subintervals: int) -> HeldInputMaps:
     """The held-input maps of one cycle of the full physical state (no truncation)."""
-    p = precompute(model, subintervals, control=False, path="full", explicit_maps=True)
+    p = precompute(model, Propagation.of(model.cfg, subintervals, explicit_maps=True))
     return HeldInputMaps(np.asarray(p.Phi), np.asarray(p.gQ), np.asarray(p.GD), float(p.dt))
 
 

@@ -63,6 +63,7 @@ from native_model.collocation import (
 from native_model.control import ModalController, design_at, subinterval_midpoints
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, continued_modes, state_space
+from native_model.parameters import Config
 from native_model.subinterval_maps import pieces_per_subinterval, subinterval_maps
 
 
@@ -493,105 +494,190 @@ def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
 
 #: Time schemes of :func:`precompute`.
 SCHEMES = ("radau", "paper")
+#: Paths of :func:`precompute`: the full physical state, or the paper's truncated modal path.
+PATHS = ("full", "modal")
+#: Physical damping models (``model.damping``).
+DAMPING_MODELS = ("none", "stiffness", "modal")
 #: Default angular resolution of the dense output (degrees of crank angle).
 OUTPUT_RESOLUTION_DEG = 1.0
 
 
-def precompute(model: LinkageModel, subintervals: int | None = None, control: bool = False,
-               path: str = "full", retained: int | None = None,
-               gains: tuple | None = None, scheme: str = "radau",
-               steps_per_subinterval: int = 1,
-               resolution_deg: float = OUTPUT_RESOLUTION_DEG,
-               design: tuple | None = None,
-               explicit_maps: bool = False,
-               crank_speed: float | None = None) -> Propagator:
-    """Build the propagator of one crank cycle.
+@dataclass(frozen=True)
+class DesignedControl:
+    """Close the loop by the modal controller designed on the model (sec. 3.2): the
+    `controlled_modes` lowest retained modes moved to `target_damping_ratio`, the offsets
+    ``v2`` from `reference_fraction` of the load."""
 
-    ``gains = (Fx, v2)`` closes the loop with a given physical-state control law
-    ``v = Fx[k] x + v2[k]`` (arrays (S, n_a, 2N) and (S, n_a)) instead of designing one on
-    this model: e.g. a controller designed on a coarser mesh, mapped onto this one
-    (full path only).
+    controlled_modes: int
+    target_damping_ratio: float
+    reference_fraction: float
 
-    Parameters
+    @classmethod
+    def of(cls, cfg: Config) -> DesignedControl:
+        """The controller the configuration's ``control`` section asks for."""
+        c = cfg.control
+        return cls(c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
+
+
+@dataclass(frozen=True, eq=False)
+class GivenGains:
+    """Close the loop by a given physical-state law ``v = Fx[k] x + v2[k]`` over control
+    subinterval k (``Fx`` (S, n_a, 2N), ``v2`` (S, n_a)), e.g. a controller designed on a
+    coarser mesh and mapped onto this one (full path only)."""
+
+    Fx: np.ndarray
+    v2: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Propagation:
+    """The settings of one propagation, apart from the model; checked once, when made.
+
+    A model (:class:`~native_model.assembly.LinkageModel`) is built once and serves every
+    setting: a speed sweep is ``precompute(model, replace(settings, crank_speed=w))``.
+    :meth:`of` takes the defaults from a configuration.
+
+    Attributes
     ----------
+    subintervals : int
+        Control subintervals S per cycle (the gains are constant over each; at least 4).
+    crank_speed : float
+        Crank speed, rad/s (positive).
+    damping : {"none", "stiffness", "modal"}
+        Physical damping model.
+    damping_ratio : float
+        Its damping ratio.
     scheme : {"radau", "paper"}
-        Time scheme of the full path (module docstring); the modal path is always the paper's.
+        Time scheme of the full path; the modal path is always the paper's.
+    path : {"full", "modal"}
+        The full physical state, or the paper's truncated modal path.
+    retained : int
+        Complex modes retained (modal path, controller design).
+    control : DesignedControl, GivenGains or None
+        The control law, None for the open loop.
     steps_per_subinterval : int
         Radau steps per control subinterval.
     resolution_deg : float
         Angular spacing of the dense-output samples (Radau), degrees.
-    design : tuple or None
-        ``(modes, controller)`` of an earlier call with the same model and ``subintervals``
-        (e.g. ``(prop.modes, prop.controller)``): reused instead of designed again.
     explicit_maps : bool
-        Always return explicit step maps (``Phi``, ``gQ``, ``GD`` per step: the held-input
+        Always explicit step maps (``Phi``, ``gQ``, ``GD`` per step: the held-input
         discrete-time plant), never the factored steps.
-    crank_speed : float or None
-        Crank speed (rad/s, positive) of this propagation; None takes the configuration's. The
-        model does not depend on it (a speed sweep reuses one model).
+    """
+
+    subintervals: int
+    crank_speed: float
+    damping: str
+    damping_ratio: float
+    retained: int
+    scheme: str = "radau"
+    path: str = "full"
+    control: DesignedControl | GivenGains | None = None
+    steps_per_subinterval: int = 1
+    resolution_deg: float = OUTPUT_RESOLUTION_DEG
+    explicit_maps: bool = False
+
+    def __post_init__(self):
+        """Check the settings (:class:`~native_model.errors.InputError` naming the bad one)."""
+        if self.subintervals < 4:
+            raise InputError(f"expected at least 4, got {self.subintervals}", "subintervals")
+        if self.path not in PATHS:
+            raise InputError(f"expected modal or full, got {self.path!r}", "path")
+        if self.scheme not in SCHEMES:
+            raise InputError(f"expected one of {', '.join(SCHEMES)}, got {self.scheme!r}", "scheme")
+        if self.steps_per_subinterval < 1:
+            raise InputError(f"expected a positive integer, got {self.steps_per_subinterval}",
+                             "steps_per_subinterval")
+        if not 0 < self.resolution_deg <= 90:
+            raise InputError(f"expected 0 < degrees <= 90, got {self.resolution_deg}", "resolution_deg")
+        if self.retained < 1:
+            raise InputError(f"retained modes must be at least 1, got {self.retained}")
+        nc = getattr(self.control, "controlled_modes", 0)
+        if nc > self.retained:
+            raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({self.retained})")
+        if not self.crank_speed > 0:
+            raise InputError(f"expected a positive crank speed, got {self.crank_speed}", "crank_speed")
+        if self.damping not in DAMPING_MODELS:
+            raise InputError(f"damping: expected none, modal or stiffness, got {self.damping!r}")
+        if isinstance(self.control, GivenGains) and self.path != "full":
+            raise InputError("gains need control=True and the full path")
+
+    @classmethod
+    def of(cls, cfg: Config, subintervals: int | None = None, control: bool = False,
+           gains: tuple | None = None, **settings) -> Propagation:
+        """The settings of `cfg` (``simulation.subintervals``, ``operation.crank_speed``,
+        ``model.damping`` and ``damping_ratio``, ``control.retained_modes``), with
+        `subintervals` and `settings` (fields of :class:`Propagation`; None keeps the
+        configuration's) in their place. `control`: the designed controller of ``cfg.control``,
+        or with ``gains = (Fx, v2)`` those gains."""
+        if gains is not None and not control:
+            raise InputError("gains need control=True and the full path")
+        law = (GivenGains(np.asarray(gains[0], float), np.asarray(gains[1], float)) if gains is not None
+               else DesignedControl.of(cfg) if control else None)
+        base = {"subintervals": cfg.simulation.subintervals if subintervals is None else int(subintervals),
+                "crank_speed": cfg.operation.crank_speed, "damping": cfg.model.damping,
+                "damping_ratio": cfg.model.damping_ratio, "retained": cfg.control.retained_modes,
+                "control": law}
+        return cls(**{**base, **{k: v for k, v in settings.items() if v is not None}})
+
+
+def precompute(model: LinkageModel, settings: Propagation, design: tuple | None = None) -> Propagator:
+    """Build the propagator of one crank cycle of `model` with `settings`.
+
+    Parameters
+    ----------
+    model : LinkageModel
+        Built once; nothing here depends on a setting, so one model serves every speed,
+        damping and step.
+    settings : Propagation
+        Crank speed, damping, subintervals, scheme, path, control and output resolution.
+    design : tuple or None
+        ``(modes, controller)`` of an earlier call with the same model, speed, damping and
+        ``subintervals`` (e.g. ``(prop.plant.modes, prop.controller)``): reused instead of
+        designed again.
 
     Returns
     -------
     FactoredOpenLoop, FactoredClosedLoop, MapOpenLoop, MapClosedLoop, ModalOpenLoop or ModalClosedLoop
         One type per loop and path: the full path with the Radau scheme and sparse damping
-        (``none``, ``stiffness``), open or closed by given `gains`, gets the factored steps;
+        (``none``, ``stiffness``), open or closed by given gains, gets the factored steps;
         every other full-path case explicit step maps; the modal path its modal maps.
     """
-    cfg = model.cfg
-    S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
-    if S < 4:
-        raise InputError(f"expected at least 4, got {S}", "subintervals")
-    if path not in ("full", "modal"):
-        raise InputError(f"expected modal or full, got {path!r}", "path")
-    if scheme not in SCHEMES:
-        raise InputError(f"expected one of {', '.join(SCHEMES)}, got {scheme!r}", "scheme")
-    m = int(steps_per_subinterval)
-    if m < 1:
-        raise InputError(f"expected a positive integer, got {m}", "steps_per_subinterval")
-    if not 0 < resolution_deg <= 90:
-        raise InputError(f"expected 0 < degrees <= 90, got {resolution_deg}", "resolution_deg")
-    nr = cfg.control.retained_modes if retained is None else int(retained)
-    if not 1 <= nr <= model.n_dof:
+    st, law = settings, settings.control
+    S, m, w, nr = st.subintervals, st.steps_per_subinterval, st.crank_speed, st.retained
+    if nr > model.n_dof:
         raise InputError(f"retained modes must be within 1..{model.n_dof}, got {nr}")
-    nc = cfg.control.controlled_modes
-    if control and nc > nr:
-        raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({nr})")
-    w = cfg.operation.crank_speed if crank_speed is None else float(crank_speed)
-    if not w > 0:
-        raise InputError(f"expected a positive crank speed, got {crank_speed}", "crank_speed")
-    if (path == "full" and scheme == "radau" and (not control or gains is not None) and not explicit_maps
-            and cfg.model.damping != "modal"):
-        prop = _factored_cycle(model, S * m, resolution_deg, w)
-        if not control:
+    designed = isinstance(law, DesignedControl)
+    if (st.path == "full" and st.scheme == "radau" and not designed and not st.explicit_maps
+            and st.damping != "modal"):
+        prop = _factored_cycle(model, S * m, st)
+        if law is None:
             return prop
-        Fy, v2 = np.repeat(np.asarray(gains[0], float), m, axis=0), np.repeat(np.asarray(gains[1], float), m, axis=0)
+        Fy, v2 = np.repeat(law.Fx, m, axis=0), np.repeat(law.v2, m, axis=0)
         if Fy.shape != (S * m, prop.n_inputs, 2 * model.n_dof) or v2.shape != (S * m, prop.n_inputs):
             raise InputError(f"gains must be (S, n_a, 2N) and (S, n_a) with S = {S}, got {Fy.shape[1:]} "
                              f"and {v2.shape[1:]} per step", "gains")
         return prop.closed(Fy, v2, m)
     dt = 2 * np.pi / w / S
-    sys_mid = assemble(model, subinterval_midpoints(S), w)
+    sys_mid = assemble(model, subinterval_midpoints(S), w, damping=st.damping, ratio=st.damping_ratio)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
     cm, ctrl = design if design is not None else (None, None)
-    if gains is not None and (path != "full" or not control):
-        raise InputError("gains need control=True and the full path")
-    if control and gains is None and ctrl is None:
-        cm, ctrl = design_at(sys_mid, cfg.control, nr)
-    elif cm is None and path == "modal":
+    if designed and ctrl is None:
+        cm, ctrl = design_at(sys_mid, law, nr)
+    elif cm is None and st.path == "modal":
         cm = continued_modes(sys_mid, nr)[0]
     Ssys, f, Ainv_D = state_space(sys_mid)
     Ainv_Q = f[..., None]
     N = model.n_dof
-    if path == "full":
+    if st.path == "full":
         Fy = v2 = None
-        if control:
-            Fy, v2 = (ctrl.Fx, ctrl.v2) if gains is None else (np.asarray(gains[0]), np.asarray(gains[1]))
-        if scheme == "radau":
-            return _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w)
+        if law is not None:
+            Fy, v2 = (ctrl.Fx, ctrl.v2) if designed else (law.Fx, law.v2)
+        if st.scheme == "radau":
+            return _radau_propagators(model, st, Fy, v2, cm, ctrl, Ssys, Ainv_D)
         with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
             open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
-            if control:
+            if law is not None:
                 closed = pool.submit(_augmented_expm, Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
                 Phi_cl, g = closed.result()
                 g_cl = g[:, :, 0]
@@ -599,7 +685,7 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
         out_q, out_dq = _physical_outputs(N, S)
         plant = MapOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=out_q,
                             out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm)
-        if not control:
+        if law is None:
             return plant
         return MapClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g_cl, Fy=Fy, v2=v2, controller=ctrl)
     if np.any(cm.n_pairs < nr):
@@ -619,10 +705,10 @@ def precompute(model: LinkageModel, subintervals: int | None = None, control: bo
     Xb = np.concatenate([Xr, Xr[:1]], axis=0)
     plant = ModalOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=Xb[:, N:, :],
                           out_dq=Xb[:, :N, :], Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, project=project)
-    if not control:
+    if law is None:
         return plant
     Fy = np.zeros((S, Pi.shape[2], 2 * nr), complex)
-    Fy[:, :, : 2 * nc] = ctrl.F
+    Fy[:, :, : 2 * law.controlled_modes] = ctrl.F
     Phi_cl, g = _augmented_expm(L + Pi @ Fy, (wv + np.einsum("sra,sa->sr", Pi, ctrl.v2))[..., None], dt)
     return ModalClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g[:, :, 0], Fy=Fy, v2=ctrl.v2, controller=ctrl)
 
@@ -635,14 +721,15 @@ def _sampling(n_steps: int, resolution_deg: float):
     return k, lagrange_weights(np.clip(pos - k, 0.0, 1.0))
 
 
-def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w: float) -> FactoredOpenLoop:
-    """:class:`FactoredOpenLoop` of `model` with `n_steps` Radau steps per cycle at crank speed `w`."""
-    cfg = model.cfg
+def _factored_cycle(model: LinkageModel, n_steps: int, settings: Propagation) -> FactoredOpenLoop:
+    """:class:`FactoredOpenLoop` of `model` with `n_steps` Radau steps per cycle (crank speed,
+    damping and output resolution of `settings`)."""
+    w = settings.crank_speed
     h = 2 * np.pi / w / n_steps
     N = model.n_dof
     st = model.structure
-    beta = (stiffness_damping_coefficient(model, cfg.model.damping_ratio)
-            if cfg.model.damping == "stiffness" else 0.0)
+    beta = (stiffness_damping_coefficient(model, settings.damping_ratio)
+            if settings.damping == "stiffness" else 0.0)
     ang = (w * (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h).ravel()
     co = st.coefficients(st.motion(model.fourbar, ang, w), beta)
     M, C, K = (st.matrix.values(co[k]).reshape(n_steps, 3, -1) for k in ("M", "C", "K"))
@@ -650,7 +737,7 @@ def _factored_cycle(model: LinkageModel, n_steps: int, resolution_deg: float, w:
     F = st.load.dense(co["P"])[..., 0].reshape(n_steps, 3, N)
     B = -st.actuator.dense(co["D_a"]).reshape(n_steps, 3, N, -1)
     steps = FactoredSteps.build(rows, st.matrix.indices, M, C, K, F, B, h)
-    k, wts = _sampling(n_steps, resolution_deg)
+    k, wts = _sampling(n_steps, settings.resolution_deg)
     return FactoredOpenLoop(subintervals=n_steps, dt=h, steps=steps, n_dof=N, n_inputs=B.shape[-1],
                             sample_step=k, sample_weights=wts)
 
@@ -662,15 +749,17 @@ def _physical_outputs(N: int, steps: int):
             np.broadcast_to(eye[:N], (steps + 1, N, 2 * N)))
 
 
-def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv_D, w):
-    """Full-path propagators by Radau IIA collocation, ``m`` steps per subinterval (maps of
-    several steps each where the samples allow: :mod:`native_model.subinterval_maps`)."""
+def _radau_propagators(model, settings: Propagation, Fy, v2, cm, ctrl, Ssys, Ainv_D):
+    """Full-path propagators by Radau IIA collocation, ``steps_per_subinterval`` steps per
+    subinterval (maps of several steps each where the samples allow:
+    :mod:`native_model.subinterval_maps`)."""
+    S, m, w = settings.subintervals, settings.steps_per_subinterval, settings.crank_speed
     n_steps = S * m
     h = 2 * np.pi / w / n_steps
     N = model.n_dof
-    p = pieces_per_subinterval(S, m, int(round(360.0 / resolution_deg))) if m > 1 else None
+    p = pieces_per_subinterval(S, m, int(round(360.0 / settings.resolution_deg))) if m > 1 else None
     if p is not None:
-        pm = subinterval_maps(model, S, m, p, w, Fy, v2)
+        pm = subinterval_maps(model, S, m, p, w, Fy, v2, damping=settings.damping, ratio=settings.damping_ratio)
         out_q, out_dq = _physical_outputs(N, S * p)
         plant = MapOpenLoop(subintervals=S * p, dt=pm.h, Phi=pm.Phi, gQ=pm.g, GD=pm.G, out_q=out_q,
                             out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, scheme="radau",
@@ -680,13 +769,13 @@ def _radau_propagators(model, S, m, resolution_deg, Fy, v2, cm, ctrl, Ssys, Ainv
         return MapClosedLoop(plant=plant, Phi_cl=pm.Phi_cl, g_cl=pm.g_cl, Fy=np.repeat(Fy, p, axis=0),
                              v2=np.repeat(v2, p, axis=0), controller=ctrl, steps_per_subinterval=p)
     t_stage = (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h
-    st = assemble(model, (w * t_stage).ravel(), w)
+    st = assemble(model, (w * t_stage).ravel(), w, damping=settings.damping, ratio=settings.damping_ratio)
     shp = (n_steps, 3)
     M, C, K = (getattr(st, k).reshape(shp + (N, N)) for k in ("M", "C", "K"))
     F = st.P.reshape(shp + (N,))
     B = -st.D_a.reshape(shp + (N, -1))
     op = radau_maps(M, C, K, F, B, h)
-    k, wts = _sampling(n_steps, resolution_deg)
+    k, wts = _sampling(n_steps, settings.resolution_deg)
     out_q, out_dq = _physical_outputs(N, n_steps)
     plant = MapOpenLoop(subintervals=n_steps, dt=h, Phi=op.Phi, gQ=op.g, GD=op.G, out_q=out_q, out_dq=out_dq,
                         Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, scheme="radau", stage=op.stage, stage_g=op.stage_g,

@@ -27,6 +27,7 @@ from native_model.simulation import (
     SCHEMES,
     MapClosedLoop,
     ModalClosedLoop,
+    Propagation,
     Propagator,
     Response,
     closed_loop_poles,
@@ -251,15 +252,16 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     radau = scheme == "radau" and path == "full"
     adaptive = radau and subintervals is None
     design = None
+    settings = Propagation.of(cfg, S_ctrl, control=on, path=path, scheme=scheme)   # one model, many steps
 
     def build(level):
         if radau and on:
             m = AUTO_FIRST_CONTROLLED_STEPS * 2 ** level if adaptive else 2 ** level
-            return precompute(model, S_ctrl, control=True, steps_per_subinterval=m, design=design)
+            return precompute(model, replace(settings, steps_per_subinterval=m), design=design)
         if radau:
             n = AUTO_FIRST_STEPS * 2 ** level if subintervals is None else (max(4, S_ctrl // 2), S_ctrl)[level]
-            return precompute(model, n, scheme="radau")
-        return precompute(model, S_ctrl // 2 * 2 ** level, control=on, path=path, scheme=scheme)  # S/2, S
+            return precompute(model, replace(settings, subintervals=n))
+        return precompute(model, replace(settings, subintervals=S_ctrl // 2 * 2 ** level))  # S/2, S
 
     first = build(0)
     if radau and on:

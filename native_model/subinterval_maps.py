@@ -62,7 +62,8 @@ def pieces_per_subinterval(S: int, m: int, samples_per_cycle: int) -> int | None
 
 
 def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
-                     Fy: np.ndarray | None = None, v2: np.ndarray | None = None) -> PieceMaps:
+                     Fy: np.ndarray | None = None, v2: np.ndarray | None = None,
+                     damping: str | None = None, ratio: float | None = None) -> PieceMaps:
     """The piece maps of one cycle: `S` gain subintervals of `m` Radau steps, `p` pieces each.
 
     Parameters
@@ -72,6 +73,8 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
     Fy, v2 : ndarray or None
         The held-gain law ``v = Fy[k] x + v2[k]`` of subinterval k, shapes (S, n_a, 2N) and
         (S, n_a); None: open loop only.
+    damping, ratio : str, float or None
+        Physical damping model and ratio (:func:`~native_model.assembly.assemble`).
     """
     q = m // p
     h = 2 * np.pi / omega / (S * m)
@@ -86,7 +89,7 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
     for k0 in range(0, S, SUBINTERVAL_CHUNK):
         k1 = min(S, k0 + SUBINTERVAL_CHUNK)
         steps = np.arange(k0 * m, k1 * m)
-        st = assemble(model, (omega * h * (steps[:, None] + RADAU_C[None, :])).ravel(), omega)
+        st = assemble(model, (omega * h * (steps[:, None] + RADAU_C[None, :])).ravel(), omega, damping, ratio)
         shp = (len(steps), 3)
         op = radau_maps(*(getattr(st, a).reshape(shp + (N, N)) for a in ("M", "C", "K")),
                         st.P.reshape(shp + (N,)), -st.D_a.reshape(shp + (N, na)), h)

@@ -107,11 +107,10 @@ def test_a_problem_above_the_memory_limit_is_refused_before_it_is_built(capsys):
 def test_library_errors_name_the_value_and_the_command_line_names_its_flag(capsys, paper_cfg):
     """Before: library code named command-line flags (``--subintervals``, ``--path``,
     ``--mesh``) in its errors; now it names its own argument and the CLI maps it."""
-    from native_model.assembly import build_model
-    from native_model.simulation import precompute
+    from native_model.simulation import Propagation
 
     with pytest.raises(InputError) as exc:
-        precompute(build_model(paper_cfg, "paper"), 2)
+        Propagation.of(paper_cfg, 2)
     assert exc.value.parameter == "subintervals" and "--" not in str(exc.value)
     code, _, err = run_cli(capsys, "simulate", "--subintervals", "2")
     assert_one_line_error(code, err, "--subintervals: expected at least 4")

@@ -77,7 +77,8 @@ def test_the_design_benchmark_times_the_simulations_own_design(paper_cfg, monkey
         return original(sys_mid, *args, **kw)
     monkeypatch.setattr(simulation, "design_at", recording)
     monkeypatch.setattr(control, "design_at", recording)
-    prop = simulation.precompute(build_model(paper_cfg), DESIGN_SUBINTERVALS, control=True)
+    settings = simulation.Propagation.of(paper_cfg, DESIGN_SUBINTERVALS, control=True)
+    prop = simulation.precompute(build_model(paper_cfg), settings)
     assert controller_design(paper_cfg, 1)["cpu_s"] > 0
     assert len(seen) == 2 and prop.controller is not None
     for k in ("crank_angle", "M", "C", "K", "D_a"):

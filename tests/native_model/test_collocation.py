@@ -6,14 +6,18 @@ from a chosen q(t)), the classical order 5 of 3-stage Radau IIA at the step poin
 rate of the largest Floquet multiplier, and the quasi-static limit of slow crank speeds.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from native_model import assembly
 from native_model.assembly import assemble, build_model
 from native_model.collocation import RADAU_C, RADAU_ORDER, lagrange_weights, radau_maps
 from native_model.parameters import with_overrides
 from native_model.simulation import (
     FactoredOpenLoop,
+    Propagation,
     coupler_midpoint_operator,
     march,
     precompute,
@@ -90,7 +94,7 @@ def stiff_cfg(paper_cfg):
 
 
 def _steady_mid(model, S):
-    ss = steady_state(precompute(model, S))
+    ss = steady_state(precompute(model, Propagation.of(model.cfg, S)))
     C = coupler_midpoint_operator(model, np.arange(360) * 2 * np.pi / 360)
     return np.einsum("nij,nj->ni", C, ss.response.q[:360])
 
@@ -113,7 +117,7 @@ def test_march_from_rest_reaches_the_periodic_solution(stiff_cfg):
     marched cycle equals the Newton-Krylov periodic cycle (independent computations: marching
     vs. GMRES shooting) to 1e-8 of the peak."""
     model = build_model(stiff_cfg)
-    p = precompute(model, 90)
+    p = precompute(model, Propagation.of(model.cfg, 90))
     assert isinstance(p, FactoredOpenLoop)
     ss = steady_state(p)
     n = int(np.ceil(np.log(1e-9) / np.log(ss.floquet_max_abs)))
@@ -126,7 +130,7 @@ def test_shooting_multipliers_and_state_match_dense_monodromy(stiff_cfg):
     """The Ritz values of the shooting's Arnoldi basis contain the dominant Floquet multiplier of
     the dense monodromy matrix (to 1e-6), and the periodic state is its fixed point."""
     model = build_model(stiff_cfg)
-    p = precompute(model, 45)
+    p = precompute(model, Propagation.of(model.cfg, 45))
     ss = steady_state(p)
     Phi, yp = p.monodromy()
     mu = np.linalg.eigvals(Phi)
@@ -138,8 +142,8 @@ def test_factored_and_explicit_maps_agree(stiff_cfg):
     """The banded-LU steps and the dense step maps solve the same stage equations: the same
     steady cycle to 1e-8 (round-off of the stiff stage systems, measured 1e-10)."""
     model = build_model(stiff_cfg)
-    a = steady_state(precompute(model, 60))
-    b = steady_state(precompute(model, 60, control=True).open_loop)
+    a = steady_state(precompute(model, Propagation.of(model.cfg, 60)))
+    b = steady_state(precompute(model, Propagation.of(model.cfg, 60, control=True)).open_loop)
     assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-8 * np.abs(b.response.q).max())
 
 
@@ -152,22 +156,40 @@ def test_zero_speed_limit_is_quasi_static(stiff_cfg):
     for f in (8, 16, 32):
         cfg = with_overrides(stiff_cfg, operation={"crank_speed_rpm": 398.0 / f})
         model = build_model(cfg)
-        q = steady_state(precompute(model, 90)).response.q[:360]
+        q = steady_state(precompute(model, Propagation.of(model.cfg, 90))).response.q[:360]
         s = assemble(model, np.arange(360) * 2 * np.pi / 360, cfg.operation.crank_speed)
         qs = np.linalg.solve(s.K, s.P[..., None])[..., 0]
         d.append(np.max(np.abs(q - qs)) / np.max(np.abs(qs)))
     assert d[1] < 0.6 * d[0] and d[2] < 0.6 * d[1] and d[2] < 4e-4, d
 
 
-def test_crank_speed_is_a_setting_of_the_propagation(stiff_cfg):
-    """One model, the speed passed to the propagation: the same steady cycle as a model built
-    from a configuration at that speed (the model holds no speed; exact up to round-off)."""
-    w2 = 0.6 * stiff_cfg.operation.crank_speed
-    a = steady_state(precompute(build_model(stiff_cfg), 45, crank_speed=w2))
-    c2 = with_overrides(stiff_cfg, operation={"crank_speed_rpm": 0.6 * stiff_cfg.operation.crank_speed_rpm})
-    b = steady_state(precompute(build_model(c2), 45))
-    assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-10 * np.abs(b.response.q).max())
-    assert a.response.time[-1] == pytest.approx(2 * np.pi / w2)
+def test_one_model_serves_every_speed_and_damping(stiff_cfg, monkeypatch):
+    """Settings apart from the model: a speed sweep and a damping change run on one model
+    without building any of it again (no call of the model builders) and give the same steady
+    cycle as a model built from a configuration with those settings: bitwise where the speeds
+    agree to the last bit, 3.6e-12 at 1.3x (there the rpm -> rad/s conversion rounds the speed
+    differently, 7e-15 rad/s)."""
+    model = build_model(stiff_cfg)
+    builds = []
+    for name in ("build_model", "build_structure", "build_mesh", "element_inputs"):
+        original = getattr(assembly, name)
+        monkeypatch.setattr(assembly, name, lambda *a, _f=original, **k: builds.append(_f) or _f(*a, **k))
+    base = Propagation.of(stiff_cfg, 45)
+    runs = [("crank_speed_rpm", 0.6, replace(base, crank_speed=0.6 * base.crank_speed)),
+            ("crank_speed_rpm", 1.3, replace(base, crank_speed=1.3 * base.crank_speed)),
+            ("damping_ratio", 2.0, replace(base, damping_ratio=2.0 * base.damping_ratio))]
+    swept = [steady_state(precompute(model, s)) for _, _, s in runs]
+    assert builds == []
+    monkeypatch.undo()
+    for (key, f, s), a in zip(runs, swept):
+        section = "operation" if key == "crank_speed_rpm" else "model"
+        value = f * (stiff_cfg.operation.crank_speed_rpm if section == "operation" else stiff_cfg.model.damping_ratio)
+        cfg = with_overrides(stiff_cfg, **{section: {key: value}})
+        b = steady_state(precompute(build_model(cfg), Propagation.of(cfg, 45)))
+        assert np.allclose(a.response.q, b.response.q, rtol=0, atol=1e-10 * np.abs(b.response.q).max()), key
+        assert a.response.time[-1] == pytest.approx(2 * np.pi / s.crank_speed)
+    # the check can fail: the speed is not ignored
+    assert not np.allclose(swept[0].response.q, swept[1].response.q, rtol=0, atol=1e-3 * np.abs(swept[1].response.q).max())
 
 
 def _paper_stage_system(model, n_steps, w):

@@ -3,19 +3,21 @@ step maps of the same scheme."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from native_model.assembly import build_model
 from native_model.parameters import with_overrides
-from native_model.simulation import FactoredClosedLoop, MapClosedLoop, march, precompute, steady_state
+from native_model.simulation import FactoredClosedLoop, MapClosedLoop, Propagation, march, precompute, steady_state
 
 
 @pytest.fixture(scope="module")
 def loop(paper_cfg):
     cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
     model = build_model(cfg)
-    ctrl = precompute(model, 360, control=True, path="full").controller
+    ctrl = precompute(model, Propagation.of(cfg, 360, control=True)).controller
     return cfg, model, (ctrl.Fx, ctrl.v2)
 
 
@@ -28,9 +30,9 @@ def test_factored_closed_loop_equals_the_explicit_step_maps(loop, saturating):
     6e-10 V)."""
     cfg, model, gains = loop
     limit = cfg.control.actuator_limit_V if saturating else None
-    kw = {"control": True, "gains": gains, "steps_per_subinterval": 2}
-    fact = precompute(model, 360, **kw)
-    expl = precompute(model, 360, explicit_maps=True, **kw)
+    settings = Propagation.of(cfg, 360, control=True, gains=gains, steps_per_subinterval=2)
+    fact = precompute(model, settings)
+    expl = precompute(model, replace(settings, explicit_maps=True))
     assert isinstance(fact, FactoredClosedLoop) and isinstance(expl, MapClosedLoop)
     a, b = march(fact, 2, limit), march(expl, 2, limit)
     assert np.abs(a.q - b.q).max() <= 1e-9 * np.abs(b.q).max()
@@ -38,7 +40,7 @@ def test_factored_closed_loop_equals_the_explicit_step_maps(loop, saturating):
     assert np.abs(a.voltages - b.voltages).max() <= 1e-6 * np.abs(b.voltages).max()
     assert np.array_equal(a.saturated, b.saturated) and (a.saturated.mean() > 0.5) == saturating
     # the open loop of the same propagators is the uncontrolled run
-    u, v = march(fact.open_loop, 1), march(precompute(model, 720), 1)
+    u, v = march(fact.open_loop, 1), march(precompute(model, Propagation.of(cfg, 720)), 1)
     assert np.array_equal(u.q, v.q)
 
 
@@ -49,8 +51,8 @@ def test_factored_closed_loop_steady_state_equals_the_explicit_maps(loop):
     (by 1.26 of the peak: the
     check can fail, a cycle that dropped the feedback would give the open-loop cycle)."""
     cfg, model, gains = loop
-    kw = {"control": True, "gains": gains}
-    fact, expl = precompute(model, 360, **kw), precompute(model, 360, explicit_maps=True, **kw)
+    settings = Propagation.of(cfg, 360, control=True, gains=gains)
+    fact, expl = precompute(model, settings), precompute(model, replace(settings, explicit_maps=True))
     a, b = steady_state(fact), steady_state(expl)
     peak = np.abs(b.response.q).max()
     assert np.abs(a.response.q - b.response.q).max() <= 1e-9 * peak

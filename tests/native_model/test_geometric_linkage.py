@@ -9,7 +9,7 @@ from native_model import geometric as gs
 from native_model.assembly import assemble, build_model
 from native_model.errors import InputError
 from native_model.parameters import config_from_dict, with_overrides
-from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
+from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, steady_state
 
 
 def _cfg(paper_cfg, setting, rpm=398.0):
@@ -64,7 +64,7 @@ def test_dynamic_fixed_point_is_the_model_with_its_own_strains(paper_cfg):
     for S in (180, 360):
         sol = gs.dynamic_steady_state(model, S, tol=1e-9)
         assert sol.change[0] < 1e-9
-        direct = steady_state(precompute(gs.with_strains(model, sol.strains), S, scheme="paper"))
+        direct = steady_state(precompute(gs.with_strains(model, sol.strains), Propagation.of(model.cfg, S, scheme="paper")))
         a, b = _mid(model, sol.result.response.q, S), _mid(model, direct.response.q, S)
         diffs.append(np.abs(a - b).max() / np.abs(b).max())
     assert diffs[-1] < 1.2e-3

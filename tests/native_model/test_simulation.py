@@ -8,7 +8,7 @@ import pytest
 from native_model.assembly import build_model
 from native_model.control import design, target_poles
 from native_model.modes import complex_modes
-from native_model.simulation import march, precompute, steady_state
+from native_model.simulation import Propagation, march, precompute, steady_state
 
 
 @pytest.fixture(scope="module")
@@ -18,16 +18,16 @@ def model(paper_cfg):
 
 @pytest.fixture(scope="module")
 def prop_full(model):
-    return precompute(model, 360, control=True, path="full")
+    return precompute(model, Propagation.of(model.cfg, 360, control=True))
 
 
 def test_truncated_path_approaches_full_path(model):
     """The modal path's error against the full path falls as modes are retained, and with
     all N modes retained the two paths agree to round-off (both with the paper's scheme)."""
-    full = march(precompute(model, 120, path="full", scheme="paper"), 2).q
+    full = march(precompute(model, Propagation.of(model.cfg, 120, scheme="paper")), 2).q
     errs = []
     for nr in (5, 15, 20, model.n_dof):  # measured 0.26, 0.18, 0.09, 2e-9 (coupler midpoint ~ same)
-        q = march(precompute(model, 120, path="modal", retained=nr), 2).q
+        q = march(precompute(model, Propagation.of(model.cfg, 120, path="modal", retained=nr)), 2).q
         errs.append(np.max(np.abs(q - full)) / np.max(np.abs(full)))
     assert errs[0] > errs[1] > errs[2] > errs[3]
     assert errs[3] < 1e-8  # all modes: only round-off of the eigenvector projections
@@ -46,7 +46,7 @@ def test_results_converge_as_subintervals_double(model):
     5760 -> 11520 change is below 0.3 % of the peak (measured 0.16 %).
     """
     i = [model.mesh.dof("coupler.n2.X"), model.mesh.dof("coupler.n2.Y")]
-    q = {S: march(precompute(model, S, path="full", scheme="paper"), 1).q[:: S // 360][:, i]
+    q = {S: march(precompute(model, Propagation.of(model.cfg, S, scheme="paper")), 1).q[:: S // 360][:, i]
          for S in (2880, 5760, 11520)}
     peak = np.max(np.abs(q[11520]))
     d1 = np.max(np.abs(q[2880] - q[5760])) / peak

@@ -8,11 +8,13 @@ held voltages and gains jump at every boundary of the 360 subintervals (2388 Hz,
 12/13): the case the step-doubling estimate of the study has to see.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from native_model.assembly import build_model
-from native_model.simulation import precompute
+from native_model.simulation import Propagation, precompute
 from native_model.study import AUTO_FIRST_CONTROLLED_STEPS, DEFAULT_TOLERANCE, _difference, _run_case
 
 #: Five Radau solutions of the saturating closed loop, up to 5760 steps per cycle (~10 s quiet).
@@ -27,11 +29,12 @@ CYCLES = 2
 def controlled_runs(paper_cfg):
     """Controlled runs from rest at 1, 2, 4, 8, 16 Radau steps per gain subinterval (one design)."""
     model = build_model(paper_cfg)
-    first = precompute(model, 360, control=True, steps_per_subinterval=1)
+    settings = Propagation.of(paper_cfg, 360, control=True)
+    first = precompute(model, settings)
     design = (first.plant.modes, first.controller)
     runs = {1: _run_case(model, paper_cfg, first, True, CYCLES)}
     for m in (2, 4, 8, 16):
-        prop = precompute(model, 360, control=True, steps_per_subinterval=m, design=design)
+        prop = precompute(model, replace(settings, steps_per_subinterval=m), design=design)
         runs[m] = _run_case(model, paper_cfg, prop, True, CYCLES)
     return runs
 

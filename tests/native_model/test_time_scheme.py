@@ -49,7 +49,7 @@ def _cycle_error(monkeypatch, cfg, S, shift=0.0):
     monkeypatch.setattr(simulation, "assemble",
                         lambda model, ang, omega, *a, **k: _manufactured_system(ang, omega, shift))
     stand_in = SimpleNamespace(cfg=cfg, n_dof=N)
-    prop = simulation.precompute(stand_in, S, control=False, path="full", retained=1, scheme="paper")
+    prop = simulation.precompute(stand_in, simulation.Propagation.of(cfg, S, retained=1, scheme="paper"))
     q0, dq0, _ = _exact(np.zeros(1), w)
     r = simulation.march(prop, 1, y0=np.concatenate([dq0[0], q0[0]]))
     q, _, _ = _exact(r.crank_angle, w)
@@ -91,8 +91,8 @@ def test_an_unstable_periodic_system_is_reported(monkeypatch, paper_cfg):
                       s.damping, s.dof_names)
 
     monkeypatch.setattr(simulation, "assemble", lambda model, ang, omega, *a, **k: negative(ang, omega))
-    prop = simulation.precompute(SimpleNamespace(cfg=paper_cfg, n_dof=N), 96, control=False,
-                                 path="full", retained=1)
+    prop = simulation.precompute(SimpleNamespace(cfg=paper_cfg, n_dof=N),
+                                 simulation.Propagation.of(paper_cfg, 96, retained=1))
     mu = np.max(np.abs(np.linalg.eigvals(prop.monodromy()[0])))
     assert 1.0 < mu < 2.0
     with pytest.raises(NumericalError, match="unstable"):
