@@ -9,7 +9,7 @@ from crosscheck.scenarios import stiffness_damped, with_geometric_stiffness
 from native_model.assembly import assemble, build_model
 from native_model.mesh import common_dofs
 from native_model.periodic_plant import boundary_angles, held_input_maps, periodic_state
-from native_model.simulation import coupler_midpoint_operator, precompute, steady_state
+from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, steady_state
 
 S, HOLD, S_DYN = 120, 2, 480
 
@@ -80,7 +80,8 @@ def _frozen_cycle(model, v):
     """Midpoint over the steady cycle of a frozen-strain `model` under the held input `v`,
     on the paper scheme at S_DYN subintervals (the nonlinear cycle's scheme)."""
     gains = (np.zeros((S_DYN, v.shape[1], 2 * model.n_dof)), np.repeat(v, S_DYN // v.shape[0], axis=0))
-    r = steady_state(precompute(model, S_DYN, control=True, gains=gains, scheme="paper", path="full")).response
+    r = steady_state(precompute(model, Propagation.of(model.cfg, S_DYN, control=True, gains=gains,
+                                                       scheme="paper"))).response
     return np.einsum("nij,nj->ni", coupler_midpoint_operator(model, np.mod(r.crank_angle, 2 * np.pi)), r.q)
 
 
