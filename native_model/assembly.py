@@ -348,6 +348,10 @@ def build_structure(mesh: Mesh, constants, actuator_of, sensor_of, n_actuators: 
                      tuple(el.link for el in mesh.elements), tuple(stiffness_terms))
 
 
+#: Physical damping models of :func:`assemble` (``model.damping``).
+DAMPING_MODELS = ("none", "modal", "stiffness")
+
+
 def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None = None,
              ratio: float | None = None) -> System:
     """Assemble eq. (19) at crank angles (rad) for constant crank speed `omega` (rad/s).
@@ -364,7 +368,7 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
     cfg = model.cfg
     damping = cfg.model.damping if damping is None else damping
     ratio = cfg.model.damping_ratio if ratio is None else ratio
-    if damping not in ("none", "modal", "stiffness"):
+    if damping not in DAMPING_MODELS:
         raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
     st = model.structure
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0

@@ -47,6 +47,7 @@ import scipy.linalg
 from scipy.optimize import linear_sum_assignment
 
 from native_model.assembly import (
+    DAMPING_MODELS,
     LinkageModel,
     assemble,
     point_displacement,
@@ -496,8 +497,6 @@ def _augmented_expm(Amat: np.ndarray, inputs: np.ndarray, dt: float):
 SCHEMES = ("radau", "paper")
 #: Paths of :func:`precompute`: the full physical state, or the paper's truncated modal path.
 PATHS = ("full", "modal")
-#: Physical damping models (``model.damping``).
-DAMPING_MODELS = ("none", "stiffness", "modal")
 #: Default angular resolution of the dense output (degrees of crank angle).
 OUTPUT_RESOLUTION_DEG = 1.0
 
@@ -643,51 +642,76 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
         every other full-path case explicit step maps; the modal path its modal maps.
     """
     st, law = settings, settings.control
-    S, m, w, nr = st.subintervals, st.steps_per_subinterval, st.crank_speed, st.retained
-    if nr > model.n_dof:
-        raise InputError(f"retained modes must be within 1..{model.n_dof}, got {nr}")
+    if st.retained > model.n_dof:
+        raise InputError(f"retained modes must be within 1..{model.n_dof}, got {st.retained}")
     designed = isinstance(law, DesignedControl)
     if (st.path == "full" and st.scheme == "radau" and not designed and not st.explicit_maps
             and st.damping != "modal"):
-        prop = _factored_cycle(model, S * m, st)
-        if law is None:
-            return prop
-        Fy, v2 = np.repeat(law.Fx, m, axis=0), np.repeat(law.v2, m, axis=0)
-        if Fy.shape != (S * m, prop.n_inputs, 2 * model.n_dof) or v2.shape != (S * m, prop.n_inputs):
-            raise InputError(f"gains must be (S, n_a, 2N) and (S, n_a) with S = {S}, got {Fy.shape[1:]} "
-                             f"and {v2.shape[1:]} per step", "gains")
-        return prop.closed(Fy, v2, m)
-    dt = 2 * np.pi / w / S
-    sys_mid = assemble(model, subinterval_midpoints(S), w, damping=st.damping, ratio=st.damping_ratio)
+        return _factored_propagators(model, st)
+    sys_mid = assemble(model, subinterval_midpoints(st.subintervals), st.crank_speed, damping=st.damping,
+                       ratio=st.damping_ratio)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
     cm, ctrl = design if design is not None else (None, None)
     if designed and ctrl is None:
-        cm, ctrl = design_at(sys_mid, law, nr)
+        cm, ctrl = design_at(sys_mid, law, st.retained)
     elif cm is None and st.path == "modal":
-        cm = continued_modes(sys_mid, nr)[0]
-    Ssys, f, Ainv_D = state_space(sys_mid)
+        cm = continued_modes(sys_mid, st.retained)[0]
+    first_order = state_space(sys_mid)
+    if st.path == "modal":
+        return _modal_propagators(st, cm, ctrl, first_order)
+    Fy, v2 = (None, None) if law is None else (ctrl.Fx, ctrl.v2) if designed else (law.Fx, law.v2)
+    if st.scheme == "radau":
+        Ssys, _, Ainv_D = first_order
+        return _radau_propagators(model, st, Fy, v2, cm, ctrl, Ssys, Ainv_D)
+    return _paper_propagators(st, Fy, v2, cm, ctrl, first_order)
+
+
+def _factored_propagators(model: LinkageModel, st: Propagation) -> FactoredOpenLoop | FactoredClosedLoop:
+    """The full path's banded Radau steps, open or closed by given gains."""
+    m = st.steps_per_subinterval
+    prop = _factored_cycle(model, st.subintervals * m, st)
+    law = st.control
+    if law is None:
+        return prop
+    Fy, v2 = np.repeat(law.Fx, m, axis=0), np.repeat(law.v2, m, axis=0)
+    n = st.subintervals * m
+    if Fy.shape != (n, prop.n_inputs, 2 * model.n_dof) or v2.shape != (n, prop.n_inputs):
+        raise InputError(f"gains must be (S, n_a, 2N) and (S, n_a) with S = {st.subintervals}, got "
+                         f"{Fy.shape[1:]} and {v2.shape[1:]} per step", "gains")
+    return prop.closed(Fy, v2, m)
+
+
+def _paper_propagators(st: Propagation, Fy, v2, cm, ctrl, first_order) -> MapOpenLoop | MapClosedLoop:
+    """The paper's scheme on the full path: each subinterval's affine system ``x' = Ssys x +
+    A^-1 (Q + D v)`` (frozen at its mid-angle) propagated exactly; closed by ``v = Fy x + v2``
+    if given."""
+    Ssys, f, Ainv_D = first_order
+    S = st.subintervals
+    dt = 2 * np.pi / st.crank_speed / S
     Ainv_Q = f[..., None]
-    N = model.n_dof
-    if st.path == "full":
-        Fy = v2 = None
-        if law is not None:
-            Fy, v2 = (ctrl.Fx, ctrl.v2) if designed else (law.Fx, law.v2)
-        if st.scheme == "radau":
-            return _radau_propagators(model, st, Fy, v2, cm, ctrl, Ssys, Ainv_D)
-        with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
-            open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
-            if law is not None:
-                closed = pool.submit(_augmented_expm, Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
-                Phi_cl, g = closed.result()
-                g_cl = g[:, :, 0]
-            Phi, G = open_loop.result()
-        out_q, out_dq = _physical_outputs(N, S)
-        plant = MapOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=out_q,
-                            out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm)
-        if law is None:
-            return plant
-        return MapClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g_cl, Fy=Fy, v2=v2, controller=ctrl)
+    with ThreadPoolExecutor(max_workers=2) as pool:  # open and closed loop in parallel
+        open_loop = pool.submit(_augmented_expm, Ssys, np.concatenate([Ainv_Q, Ainv_D], axis=2), dt)
+        if Fy is not None:
+            closed = pool.submit(_augmented_expm, Ssys + Ainv_D @ Fy, Ainv_Q + Ainv_D @ v2[..., None], dt)
+            Phi_cl, g = closed.result()
+        Phi, G = open_loop.result()
+    out_q, out_dq = _physical_outputs(Ssys.shape[-1] // 2, S)
+    plant = MapOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=out_q,
+                        out_dq=out_dq, Ssys=Ssys, Ainv_D=Ainv_D, modes=cm)
+    if Fy is None:
+        return plant
+    return MapClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g[:, :, 0], Fy=Fy, v2=v2, controller=ctrl)
+
+
+def _modal_propagators(st: Propagation, cm: ComplexModes, ctrl, first_order) -> ModalOpenLoop | ModalClosedLoop:
+    """The paper's modal path: the retained modes' diagonal equations propagated exactly over
+    each subinterval, re-projected at the boundaries; closed by the modal controller if
+    designed."""
+    Ssys, _, Ainv_D = first_order
+    S, nr = st.subintervals, st.retained
+    N = Ssys.shape[-1] // 2
+    dt = 2 * np.pi / st.crank_speed / S
     if np.any(cm.n_pairs < nr):
         raise NumericalError(f"fewer than {nr} underdamped modes at some crank angle: "
                              "the modal path retains pairs only")
@@ -705,10 +729,10 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
     Xb = np.concatenate([Xr, Xr[:1]], axis=0)
     plant = ModalOpenLoop(subintervals=S, dt=dt, Phi=Phi, gQ=G[:, :, 0], GD=G[:, :, 1:], out_q=Xb[:, N:, :],
                           out_dq=Xb[:, :N, :], Ssys=Ssys, Ainv_D=Ainv_D, modes=cm, project=project)
-    if law is None:
+    if st.control is None:
         return plant
     Fy = np.zeros((S, Pi.shape[2], 2 * nr), complex)
-    Fy[:, :, : 2 * law.controlled_modes] = ctrl.F
+    Fy[:, :, : 2 * st.control.controlled_modes] = ctrl.F
     Phi_cl, g = _augmented_expm(L + Pi @ Fy, (wv + np.einsum("sra,sa->sr", Pi, ctrl.v2))[..., None], dt)
     return ModalClosedLoop(plant=plant, Phi_cl=Phi_cl, g_cl=g[:, :, 0], Fy=Fy, v2=ctrl.v2, controller=ctrl)
 
