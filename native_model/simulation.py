@@ -590,6 +590,8 @@ class Propagation:
             raise InputError(f"expected 0 < degrees <= 90, got {self.resolution_deg}", "resolution_deg")
         if self.retained < 1:
             raise InputError(f"retained modes must be at least 1, got {self.retained}")
+        if self.control is not None and not isinstance(self.control, DesignedControl | GivenGains):
+            raise InputError(f"expected DesignedControl, GivenGains or None, got {self.control!r}", "control")
         nc = getattr(self.control, "controlled_modes", 0)
         if nc > self.retained:
             raise InputError(f"controlled_modes ({nc}) exceeds the retained modes ({self.retained})")

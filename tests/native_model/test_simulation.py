@@ -177,3 +177,26 @@ def test_saturating_loop_steady_cycle_repeats(model, prop_full, paper_cfg):
     r3 = march(prop_full, 3 + n, lim)
     nxt = np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], r3.q[-S - 1:])
     assert np.max(np.abs(nxt - cyc)) <= 2 * STEADY_CHANGE * np.max(np.abs(cyc))
+
+
+@pytest.mark.parametrize("field, value", [("subintervals", 3), ("crank_speed", 0.0), ("scheme", "euler"),
+                                          ("path", "reduced"), ("steps_per_subinterval", 0),
+                                          ("resolution_deg", 91.0), ("control", True)])
+def test_propagation_settings_are_checked_when_made(paper_cfg, field, value):
+    """Bad settings are refused when the settings are made (also by ``replace``), naming the
+    setting, before any model is touched; the configuration's own settings pass."""
+    from native_model.errors import InputError
+    good = Propagation.of(paper_cfg)
+    with pytest.raises(InputError) as exc:
+        replace(good, **{field: value})
+    assert exc.value.parameter == field
+
+
+def test_designed_control_needs_enough_retained_modes_and_gains_the_full_path(paper_cfg):
+    """A controller of more modes than are retained, and given gains on the modal path, are
+    refused when the settings are made."""
+    from native_model.errors import InputError
+    with pytest.raises(InputError, match="exceeds the retained modes"):
+        Propagation.of(paper_cfg, control=True, retained=paper_cfg.control.controlled_modes - 1)
+    with pytest.raises(InputError, match="the full path"):
+        Propagation.of(paper_cfg, 8, control=True, gains=(np.zeros((8, 3, 60)), np.zeros((8, 3))), path="modal")
