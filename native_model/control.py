@@ -23,7 +23,7 @@ import numpy as np
 
 from native_model.assembly import System
 from native_model.errors import InputError, NumericalError
-from native_model.modes import ComplexModes, continued_modes, real_times
+from native_model.modes import ComplexModes, continued_modes
 from native_model.parameters import Control
 
 #: Relative size of an imaginary part that is round-off (voltages, gains): the modal
@@ -126,7 +126,7 @@ def design(cm: ComplexModes, n_controlled: int, target_damping: float,
     v2 = least_squares_gain(Pi_c, ((reference_fraction - 1.0) * w_c)[:, :, None])[..., 0]
     v2 = real_part_checked(v2, "feedforward voltage v2")
     # physical-state gain: z_c = W_c x with W_c rows chi'_r^T A / a_r
-    Wc = real_times(np.swapaxes(cm.Xl[:, :, c] / cm.a[:, None, c], 1, 2), cm.A)
+    Wc = cm.left_rows(c)
     Fx = real_part_checked(F @ Wc, "state feedback gain F W_c")
     closed = np.linalg.eigvals(lam_c[:, :, None] * np.eye(2 * n_controlled) + Pi_c @ F)
     return ModalController(n_controlled, target_damping, F, Fx, v2, closed, lam_c)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -77,9 +78,11 @@ class ComplexModes:
 
     ``lam`` (n, 2N) eigenvalues; ``X`` (n, 2N, 2N) right eigenvectors (columns);
     ``Xl`` (n, 2N, 2N) left eigenvectors (columns, ``chi'``); ``a``, ``b`` (n, 2N) of
-    eq. (21); ``Pi`` (n, 2N, n_a); ``w`` (n, 2N); ``H`` (n, n_s, 2N); ``A``, ``B`` the
-    first-order matrices; ``n_pairs`` (n,) the number of underdamped pairs, stored first
-    (entries ``0 .. 2 n_pairs - 1``); the real (overdamped) eigenvalues follow.
+    eq. (21); ``Pi`` (n, 2N, n_a); ``w`` (n, 2N); ``H`` (n, n_s, 2N); ``n_pairs`` (n,) the
+    number of underdamped pairs, stored first (entries ``0 .. 2 n_pairs - 1``); the real
+    (overdamped) eigenvalues follow; ``system`` the assembled system, whose first-order
+    matrices ``A``, ``B`` are formed when first asked for (the controller needs only
+    :meth:`left_rows`).
     """
 
     crank_angle: np.ndarray
@@ -91,9 +94,32 @@ class ComplexModes:
     Pi: np.ndarray
     w: np.ndarray
     H: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
     n_pairs: np.ndarray
+    system: System
+
+    @cached_property
+    def _first_order_AB(self):
+        return first_order(self.system)[:2]
+
+    @property
+    def A(self) -> np.ndarray:
+        """``A = [[0, M], [M, C]]`` of eq. (20), (n, 2N, 2N)."""
+        return self._first_order_AB[0]
+
+    @property
+    def B(self) -> np.ndarray:
+        """``B = [[-M, 0], [0, K]]`` of eq. (20), (n, 2N, 2N)."""
+        return self._first_order_AB[1]
+
+    def left_rows(self, cols) -> np.ndarray:
+        """Rows ``chi'_r^T A / a_r`` of the modes `cols` (n, len, 2N): ``z_r`` of a state ``x``
+        is their product with ``x``. From the N x N blocks:
+        ``chi'^T A = [chi'_q^T M, chi'_v^T M + chi'_q^T C]`` for ``chi' = {chi'_v, chi'_q}``."""
+        Y = np.swapaxes(self.Xl[:, :, cols] / self.a[:, None, cols], 1, 2)
+        N = Y.shape[2] // 2
+        M, C = self.system.M, self.system.C
+        return np.concatenate([real_times(Y[..., N:], M), real_times(Y[..., :N], M) + real_times(Y[..., N:], C)],
+                              axis=2)
 
     @property
     def frequencies_hz(self) -> np.ndarray:
@@ -274,12 +300,15 @@ def _with_modal_matrices(sys_: System, fo, lam, X, Xl, n_pairs) -> ComplexModes:
     b = np.einsum("nrj,njr->nr", real_times(XlT, B), X)
     W = np.swapaxes(Xl / a[:, None, :], 1, 2)  # rows chi'_r^T / a_r
     return ComplexModes(sys_.crank_angle, lam, X, Xl, a, b, real_times(W, D), np.einsum("nrj,nj->nr", W, Q),
-                        np.swapaxes(real_times(np.swapaxes(X, 1, 2), np.swapaxes(S, 1, 2)), 1, 2), A, B, n_pairs)
+                        np.swapaxes(real_times(np.swapaxes(X, 1, 2), np.swapaxes(S, 1, 2)), 1, 2), n_pairs, sys_)
 
 
 def real_times(Z: np.ndarray, G: np.ndarray) -> np.ndarray:
-    """``Z @ G`` for complex `Z` and real `G` in real arithmetic (no complex copy of `G`)."""
-    return (Z.real @ G) + 1j * (Z.imag @ G)
+    """``Z @ G`` for complex `Z` and real `G` in real arithmetic (no complex copy of `G`; one
+    product of the real and imaginary parts stacked)."""
+    k = Z.shape[-2]
+    W = np.concatenate([Z.real, Z.imag], axis=-2) @ G
+    return W[..., :k, :] + 1j * W[..., k:, :]
 
 
 #: Angles between two dense anchors of :func:`continued_modes`: each anchor starts a chain of
@@ -338,23 +367,14 @@ def _predicted(history):
     return tuple(out)
 
 
-def _times(G, v, left: bool = False):
-    """``G v`` for real ``G`` (m, P, N) (``v^T G``, ``G`` (m, N, P), with `left`) and each of
-    the complex vectors ``v`` (m, r, N) of its entry, in real arithmetic: (m, r, P); stacked
-    matrices give their products side by side."""
-    Gt = G if left else np.swapaxes(G, 1, 2)
-    r = v.shape[1]
-    out = np.concatenate([v.real, v.imag], axis=1) @ Gt
-    return out[:, :r] + 1j * out[:, r:]
-
-
-def _pencil(G, lam):
+def _pencils(G, lam, out):
     """``Q(lambda) = lambda^2 M + lambda C + K`` at the shifts `lam` (m, r) of each entry of
-    ``G = [M, C, K]`` stacked on the last axis, (m, N N, 3), in one real product: (m, r, N, N)."""
-    m, r = lam.shape
-    N = int(round(np.sqrt(G.shape[1])))
+    ``G = [M, C, K]`` stacked on the last axis, (m, N N, 3), in one real product into `out`
+    (m, r, N N, 2): the real and imaginary parts. Returns `out` as (m r, N, N) complex."""
     coef = np.stack([lam * lam, lam, np.ones_like(lam)], axis=-1)
-    return (G[:, None] @ np.stack([coef.real, coef.imag], axis=-1)).view(complex).reshape(m, r, N, N)
+    np.matmul(G[:, None], np.stack([coef.real, coef.imag], axis=-1), out=out)
+    N = int(round(np.sqrt(G.shape[1])))
+    return out.view(complex).reshape(-1, N, N)
 
 
 def _functional_shift(y, Mx, Cx, Qx, sg):
@@ -385,33 +405,21 @@ def _backward_error_at(mu, sg, Mx, Cx, Qx):
 _getrf, _getrs = scipy.linalg.lapack.zgetrf, scipy.linalg.lapack.zgetrs
 
 
-def _inverse_steps(Q, MC, sg, phi, psi, act):
-    """One shift-invert step on the right and the left vectors of the entries `act` (mask
-    (m, r)) with one LU factorisation of each ``Q(sigma)`` (k, N, N): ``x = Q^-1 Q' phi``,
-    ``y = Q^-T Q'^T psi``, normalised; ``MC`` holds ``M`` and ``C`` stacked for the right and
-    the left products ((m, 2N, N), (m, N, 2N)). Returns ``x``, ``y`` (k, N), for each of them
-    ``(M x, C x, Q x)`` (``Q x = Q' phi / |x|`` exactly, no product), and which entries were
-    solved (not those whose ``Q`` is exactly singular, a shift on an eigenvalue: their
-    vectors are kept)."""
-    s = sg[:, None]
-    N = phi.shape[2]
-    MCx, MCy = _times(MC[0], phi)[act], _times(MC[1], psi, True)[act]
-    bx = 2.0 * s * MCx[:, :N] + MCx[:, N:]
-    by = 2.0 * s * MCy[:, :N] + MCy[:, N:]
-    x, y = phi[act], psi[act]                             # kept where Q is singular
-    ok = np.ones(len(sg), bool)
-    for i in range(len(sg)):
-        lu, piv, info = _getrf(Q[i].T, overwrite_a=True)   # LU of Q^T (Fortran order, no copy)
+def _inverse_steps(Q, k, bx, by):
+    """One shift-invert step on the right and the left vector of each entry ``k`` with one LU
+    factorisation of its ``Q(sigma)`` (``Q[k]``, N x N; overwritten): ``x = Q^-1 b_x``,
+    ``y = Q^-T b_y`` for the right-hand sides ``b_x = Q'(sigma) phi``, ``b_y = Q'(sigma)^T psi``
+    (len(k), N). Returns ``x``, ``y`` and which entries were solved (not those whose ``Q`` is
+    exactly singular, a shift on an eigenvalue: their ``x``, ``y`` are the right-hand sides)."""
+    x, y = bx.copy(), by.copy()
+    ok = np.ones(len(bx), bool)
+    for i in range(len(bx)):
+        lu, piv, info = _getrf(Q[k[i]].T, overwrite_a=True)   # LU of Q^T (Fortran order, no copy)
         ok[i] = info == 0
         if ok[i]:
             x[i] = _getrs(lu, piv, bx[i], trans=1)[0]
             y[i] = _getrs(lu, piv, by[i])[0]
-    nx, ny = np.linalg.norm(x, axis=1)[:, None], np.linalg.norm(y, axis=1)[:, None]
-    x, y = x / nx, y / ny
-    fx, fy = phi.copy(), psi.copy()
-    fx[act], fy[act] = x, y
-    MCx, MCy = _times(MC[0], fx)[act], _times(MC[1], fy, True)[act]
-    return x, y, (MCx[:, :N], MCx[:, N:], bx / nx), (MCy[:, :N], MCy[:, N:], by / ny), ok
+    return x, y, ok
 
 
 def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_ITER,
@@ -448,22 +456,35 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
     m, r, N = phi.shape
     G = np.stack([M, C, K], axis=-1).reshape(m, N * N, 3)
-    MC = np.concatenate([M, C], axis=1), np.concatenate([M, C], axis=2)
-    MCK = _times(np.concatenate([M, C, K], axis=1), phi)
-    Mp, Cp = MCK[..., :N], MCK[..., N:2 * N]
+    right = np.concatenate([np.swapaxes(M, 1, 2), np.swapaxes(C, 1, 2), np.swapaxes(K, 1, 2)], axis=2)
+    left = np.concatenate([M, C], axis=2)
+    # M phi, C phi and M^T psi, C^T psi of the current vectors, kept up to date
+    P, L = real_times(phi, right), real_times(psi, left)
     s = lam[..., None]
-    lam = (lam + _functional_shift(psi.reshape(-1, N), Mp.reshape(-1, N), Cp.reshape(-1, N),
-                                   (s * s * Mp + s * Cp + MCK[..., 2 * N:]).reshape(-1, N), lam.ravel())
-           .reshape(m, r))
+    Qp = s * s * P[..., :N] + s * P[..., N:2 * N] + P[..., 2 * N:]
+    lam = lam + _functional_shift(psi.reshape(-1, N), P[..., :N].reshape(-1, N), P[..., N:2 * N].reshape(-1, N),
+                                  Qp.reshape(-1, N), lam.ravel()).reshape(m, r)
+    right = right[..., :2 * N]
+    work = np.empty((m, r, N * N, 2))
     eta = np.full(lam.shape, np.inf)
     act = np.ones(lam.shape, bool)
     for _ in range(max_iter):
-        sg = lam[act]
-        x, y, rx, ry, ok = _inverse_steps(_pencil(G, lam)[act], MC, sg, phi, psi, act)
-        mu = np.where(ok, sg + _functional_shift(y, *rx, sg), sg)
-        e = np.where(ok, np.maximum(_backward_error_at(mu, sg, *rx), _backward_error_at(mu, sg, *ry)), np.inf)
+        sg, k = lam[act], np.flatnonzero(act)
+        s = sg[:, None]
+        Pa, La = P[act], L[act]
+        bx, by = 2.0 * s * Pa[:, :N] + Pa[:, N:2 * N], 2.0 * s * La[:, :N] + La[:, N:]
+        x, y, ok = _inverse_steps(_pencils(G, lam, work), k, bx, by)
+        nx, ny = np.linalg.norm(x, axis=1)[:, None], np.linalg.norm(y, axis=1)[:, None]
+        phi[act], psi[act] = np.where(ok[:, None], x / nx, phi[act]), np.where(ok[:, None], y / ny, psi[act])
+        P[:, :, :2 * N], L[:] = real_times(phi, right), real_times(psi, left)
+        Pa, La = P[act], L[act]
+        Mx, Cx, My, Cy = Pa[:, :N], Pa[:, N:2 * N], La[:, :N], La[:, N:]
+        Qx, Qy = bx / nx, by / ny              # Q(sigma) x = Q'(sigma) phi / |x| exactly
+        mu = np.where(ok, sg + _functional_shift(psi[act], Mx, Cx, Qx, sg), sg)
+        e = np.where(ok, np.maximum(_backward_error_at(mu, sg, Mx, Cx, Qx), _backward_error_at(mu, sg, My, Cy, Qy)),
+                     np.inf)
         going = (e > tol) & (e < RQI_STALL * eta[act])                   # not converged, converging
-        lam[act], phi[act], psi[act], eta[act] = mu, x, y, e
+        lam[act], eta[act] = mu, e
         act[act] = going
         if not act.any():
             break
@@ -639,12 +660,11 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     return _assembled(sys_, lam, phi, psi), Continuation(anchors, dense.lam, tuple(fallbacks), tuple(restarted))
 
 
-def _with_partners(x: np.ndarray, axis: int) -> np.ndarray:
-    """`x` with each entry along `axis` followed by its conjugate (the pair's partner)."""
-    x = np.moveaxis(x, axis, -1)
+def _with_partners(x: np.ndarray) -> np.ndarray:
+    """`x` with each entry along its last axis followed by its conjugate (the pair's partner)."""
     out = np.empty(x.shape[:-1] + (2 * x.shape[-1],), complex)
     out[..., 0::2], out[..., 1::2] = x, np.conj(x)
-    return np.moveaxis(out, -1, axis)
+    return out
 
 
 def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
@@ -660,7 +680,7 @@ def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
     ph = np.take_along_axis(phi, k[..., None], axis=2)
     phi = phi / (ph / np.abs(ph)) / np.linalg.norm(phi, axis=2, keepdims=True)
     l2 = lam[..., None]
-    MCK = _times(np.concatenate([sys_.M, sys_.C, sys_.K], axis=1), phi)
+    MCK = real_times(phi, np.swapaxes(np.concatenate([sys_.M, sys_.C, sys_.K], axis=1), 1, 2))
     Mp, Cp, Kp = MCK[..., :N], MCK[..., N:2 * N], MCK[..., 2 * N:]
     psi = psi / np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)[..., None]
     a = np.einsum("nri,nri->nr", psi, 2.0 * l2 * Mp + Cp)
@@ -668,10 +688,12 @@ def _assembled(sys_: System, lam, phi, psi) -> ComplexModes:
     W = psi / a[..., None]
     Pi = -real_times(W, sys_.D_a)
     w = np.einsum("nri,ni->nr", W, sys_.P)
-    H = np.swapaxes(real_times(phi, np.swapaxes(sys_.D_s, 1, 2)), 1, 2)
-    X = np.swapaxes(np.concatenate([l2 * phi, phi], axis=2), 1, 2)
-    Xl = np.swapaxes(np.concatenate([l2 * psi, psi], axis=2), 1, 2)
-    A, B = first_order(sys_)[:2]
-    return ComplexModes(sys_.crank_angle, _with_partners(lam, 1), _with_partners(X, 2), _with_partners(Xl, 2),
-                        _with_partners(a, 1), _with_partners(b, 1), _with_partners(Pi, 1), _with_partners(w, 1),
-                        _with_partners(H, 2), A, B, np.full(n, r))
+    H = real_times(phi, np.swapaxes(sys_.D_s, 1, 2))
+    X, Xl = (np.empty((n, 2 * N, 2 * r), complex) for _ in range(2))
+    for out, v in ((X, phi), (Xl, psi)):
+        vt = np.swapaxes(v, 1, 2)
+        out[:, :N, 0::2], out[:, N:, 0::2] = l2.swapaxes(1, 2) * vt, vt
+        out[..., 1::2] = np.conj(out[..., 0::2])
+    return ComplexModes(sys_.crank_angle, _with_partners(lam), X, Xl, _with_partners(a), _with_partners(b),
+                        np.swapaxes(_with_partners(np.swapaxes(Pi, 1, 2)), 1, 2), _with_partners(w),
+                        _with_partners(np.swapaxes(H, 1, 2)), np.full(n, r), sys_)
