@@ -239,6 +239,16 @@ def _solve_real(G: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return W[..., :k] + 1j * W[..., k:]
 
 
+def _right_pairs(sys_: System) -> _DensePairs:
+    """Eigenvalues and right eigenvectors of :func:`complex_modes` (untracked), without the
+    left ones (``Xl`` None): one eigen-decomposition per angle."""
+    n, N = sys_.M.shape[:2]
+    lam_all, X_all = np.linalg.eig(state_space(sys_)[0])
+    out = [_sort_and_normalise(lam_all[i], X_all[i], N) for i in range(n)]
+    return _DensePairs(np.stack([o[0] for o in out]), np.stack([o[1] for o in out]), None,
+                       np.array([o[2] for o in out]))
+
+
 def _dense_pairs(sys_: System, A: np.ndarray, track: bool) -> _DensePairs:
     """The eigenpairs of :func:`complex_modes` (`A` of :func:`first_order`)."""
     n, N2 = A.shape[:2]
@@ -516,11 +526,24 @@ def _take(sys_: System, idx) -> System:
 def _pairs_matching(cm, i: int, lam_prev: np.ndarray, phi_prev: np.ndarray):
     """The pairs of the dense modes `cm` (:class:`_DensePairs`) at angle `i` that continue the
     pairs ``(lam_prev, phi_prev)`` ((r,), (r, N)) by :func:`tracked_order` over all pairs:
-    ``(lam, phi, psi)`` of the positive members (``psi`` at unit norm)."""
+    ``(lam, phi)`` of the positive members and their columns in `cm`."""
     N = phi_prev.shape[1]
     npr = int(cm.n_pairs[i])
     pos = 2 * tracked_order(lam_prev, phi_prev.T, cm.lam[i, 0:2 * npr:2], cm.X[i, N:, 0:2 * npr:2])
-    return cm.lam[i, pos], cm.X[i, N:, pos], _unit(cm.Xl[i, N:, pos])
+    return cm.lam[i, pos], cm.X[i, N:, pos], pos
+
+
+def _with_left_vectors(sys_: System, idx, lam: np.ndarray, phi: np.ndarray):
+    """Dense right pairs ``(lam, phi)`` ((m, r), (m, r, N)) at the angles `idx` with their left
+    vectors, by the Rayleigh-quotient iteration from ``psi = phi``: the functional's first root
+    is the eigenvalue whatever ``psi`` (``Q(lambda) phi = 0``), so the left vector converges
+    from it. ``(lam, phi, psi)`` refined, or None if a pair did not converge back to its
+    dense right pair (:data:`RQI_ACCEPT`, :data:`JUNCTION_RTOL`)."""
+    idx = np.asarray(idx)
+    out = rayleigh_quotient_iteration(sys_.M[idx], sys_.C[idx], sys_.K[idx], lam, phi, phi)
+    same = (np.abs(out[0] - lam) <= JUNCTION_RTOL * np.abs(lam)) & (
+        np.abs(np.einsum("...i,...i->...", np.conj(phi), out[1])) ** 2 >= 1.0 - JUNCTION_RTOL)
+    return out[:3] if np.all(same & (out[3] <= RQI_ACCEPT)) else None
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -545,9 +568,11 @@ def _dense_tracked(sys_: System, idx, lam0: np.ndarray, phi0: np.ndarray):
     sub = _take(sys_, idx)
     cm = _dense_pairs(sub, first_order(sub)[0], track=False)
     out, prev = [], (lam0, phi0)
+    N = phi0.shape[1]
     for k in range(len(idx)):
-        out.append(_pairs_matching(cm, k, *prev))
-        prev = out[-1][:2]
+        lam, phi, pos = _pairs_matching(cm, k, *prev)
+        out.append((lam, phi, _unit(cm.Xl[k, N:, pos])))
+        prev = lam, phi
     return tuple(np.stack(x) for x in zip(*out))
 
 
@@ -567,10 +592,12 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
 
     Same modes, order and normalisation as :func:`complex_modes` (tracked), but only the
     retained pairs (``2 count`` columns) and without the full eigen-decomposition at every
-    angle: dense at the anchors (every `anchor_every`-th angle, and the last), and from each
-    anchor a chain of continuation steps to the next (the chains batched), each step a
-    two-sided Rayleigh-quotient iteration (:func:`rayleigh_quotient_iteration`) from the
-    previous angle's pairs, extrapolated.
+    angle: dense at the anchors (every `anchor_every`-th angle, and the last: eigenvalues and
+    right vectors; the retained pairs' left vectors by iteration from the right ones,
+    :func:`_with_left_vectors`), and from each anchor a chain of continuation steps to the next
+    (the chains batched), each step a two-sided Rayleigh-quotient iteration
+    (:func:`rayleigh_quotient_iteration`) from the last angles' pairs, extrapolated
+    (:func:`_predicted`).
 
     Checks: a step that does not converge (:data:`RQI_ACCEPT`), whose shapes are not the
     previous angle's (MAC below :data:`TRACK_MAC_MIN`) or that puts two modes on one eigenvalue
@@ -592,8 +619,7 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     anchors = np.arange(0, n, max(1, int(anchor_every)))
     ends = np.append(anchors[1:], n - 1)                  # the check angle of each chain
     checks = np.append(anchors, n - 1)
-    at_checks = _take(sys_, checks)
-    dense = _dense_pairs(at_checks, first_order(at_checks)[0], track=False)
+    dense = _right_pairs(_take(sys_, checks))
     if np.any(dense.n_pairs < r) or r > N // CONTINUE_FRACTION:
         return complex_modes(sys_), Continuation(anchors, dense.lam, (), (), dense=True)
     M, C, K = sys_.M, sys_.C, sys_.K
@@ -601,7 +627,12 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
     phi, psi = np.empty((n, r, N), complex), np.empty((n, r, N), complex)
     lam[anchors] = dense.lam[:-1, 0:2 * r:2]
     phi[anchors] = np.swapaxes(dense.X[:-1, N:, 0:2 * r:2], 1, 2)
-    psi[anchors] = _unit(np.swapaxes(dense.Xl[:-1, N:, 0:2 * r:2], 1, 2))
+    got = _with_left_vectors(sys_, anchors, lam[anchors], phi[anchors])
+    if got is None:     # a left vector not found by iteration: from the dense left problem
+        sub = _take(sys_, anchors)
+        d = _dense_pairs(sub, first_order(sub)[0], track=False)
+        got = lam[anchors], phi[anchors], _unit(np.swapaxes(d.Xl[:, N:, 0:2 * r:2], 1, 2))
+    lam[anchors], phi[anchors], psi[anchors] = got
     fallbacks, restarted = [], []
 
     def run(chains):
@@ -654,7 +685,7 @@ def continued_modes(sys_: System, count: int, anchor_every: int = ANCHOR_EVERY):
                 x[c + 1] = x[c + 1][perm]
         else:                                                 # another set of modes: re-run
             restarted.append(int(c + 1))
-            lam[j], phi[j], psi[j] = _pairs_matching(dense, c + 1, arr[0], arr[1])
+            lam[j], phi[j], psi[j] = (x[0] for x in _dense_tracked(sys_, [j], arr[0], arr[1]))
             for x, y in zip(arriving, run(np.array([c + 1]))):
                 x[c + 1] = y[0]
     return _assembled(sys_, lam, phi, psi), Continuation(anchors, dense.lam, tuple(fallbacks), tuple(restarted))

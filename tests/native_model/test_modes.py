@@ -333,6 +333,16 @@ def test_continued_pairs_are_eigenpairs_and_bi_orthogonal(paper_system):
         np.testing.assert_allclose(cm.a[i], 1.0, rtol=0, atol=1e-13)
 
 
+def test_anchors_left_vectors_from_the_dense_left_problem_when_iteration_fails(paper_system, monkeypatch):
+    """The anchors' left vectors come from the iteration started at the right vectors; if it
+    does not return them, from the dense left eigenproblem: the result is the same."""
+    sys_, dense = paper_system
+    monkeypatch.setattr(modes, "_with_left_vectors", lambda *args: None)
+    cm, rep = continued_modes(sys_, R)
+    d = _difference(cm, dense)
+    assert rep.fallbacks == () and d["lam"] <= LAM_TOL and max(d["X"], d["Xl"], d["Pi"]) <= VEC_TOL, d
+
+
 def _wrong_shift_once(monkeypatch, step=5):
     """Make one continuation step of chain 0 start mode 1 at mode 3's shift and vectors (wrong
     tracking: the iteration then converges to mode 3; a wrong shift alone is corrected by the
