@@ -142,9 +142,11 @@ def subinterval_midpoints(subintervals: int) -> np.ndarray:
 def design_at(sys_mid: System, control: Control, retained: int | None = None) -> tuple[ComplexModes, ModalController]:
     """The controller the simulation uses, on the system `sys_mid` assembled at the
     :func:`subinterval_midpoints`: the first `retained` complex mode pairs by continuation
-    (:func:`~native_model.modes.continued_modes`; default the configured number), the
-    configured target damping checked (:func:`check_target_damping`) and the gains
-    (:func:`design`). ``flexlink bench`` times this same function.
+    (:func:`~native_model.modes.continued_modes`; default ``control.retained_modes``), the
+    target damping checked (:func:`check_target_damping`) and the gains (:func:`design`).
+    `control` gives ``controlled_modes``, ``target_damping_ratio`` and ``reference_fraction``
+    (the configuration's ``control`` section, or the simulation's designed-control setting).
+    ``flexlink bench`` times this same function.
 
     Returns
     -------
