@@ -423,12 +423,14 @@ def _inverse_steps(Q, k, bx, by):
     exactly singular, a shift on an eigenvalue: their ``x``, ``y`` are the right-hand sides)."""
     x, y = bx.copy(), by.copy()
     ok = np.ones(len(bx), bool)
-    for i in range(len(bx)):
-        lu, piv, info = _getrf(Q[k[i]].T, overwrite_a=True)   # LU of Q^T (Fortran order, no copy)
-        ok[i] = info == 0
-        if ok[i]:
-            x[i] = _getrs(lu, piv, bx[i], trans=1)[0]
-            y[i] = _getrs(lu, piv, by[i])[0]
+    Qt = np.swapaxes(Q, 1, 2)                # each Q^T in Fortran order: factorised in place
+    for i, kk in enumerate(k.tolist()):
+        lu, piv, info = _getrf(Qt[kk], overwrite_a=True)
+        if info:
+            ok[i] = False
+        else:                                # solved in place in the rows of x and y
+            _getrs(lu, piv, x[i], trans=1, overwrite_b=True)
+            _getrs(lu, piv, y[i], overwrite_b=True)
     return x, y, ok
 
 
