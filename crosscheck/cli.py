@@ -138,5 +138,25 @@ def _interrupted(where: str) -> int:
     return 130
 
 
+def run() -> None:
+    """The console script: :func:`main`, then exit with its code.
+
+    After an interrupt the process ends at once (``os._exit``), without the interpreter's
+    finalisation: the outputs were already removed while the interrupt unwound, and a worker
+    thread still inside a solver (the dense eigensolver's thread pool) can make finalisation
+    abort (SIGABRT, "PyThreadState_Get ... finalizing") or end by SIGINT instead of 130 —
+    both seen, rarely, under load.
+    """
+    code = main()
+    if code == 130:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
