@@ -318,7 +318,9 @@ def real_times(Z: np.ndarray, G: np.ndarray) -> np.ndarray:
     product of the real and imaginary parts stacked)."""
     k = Z.shape[-2]
     W = np.concatenate([Z.real, Z.imag], axis=-2) @ G
-    return W[..., :k, :] + 1j * W[..., k:, :]
+    out = np.empty(W.shape[:-2] + (k, W.shape[-1]), complex)
+    out.real, out.imag = W[..., :k, :], W[..., k:, :]
+    return out
 
 
 #: Angles between two dense anchors of :func:`continued_modes`: each anchor starts a chain of
@@ -468,15 +470,15 @@ def rayleigh_quotient_iteration(M, C, K, lam, phi, psi, max_iter: int = RQI_MAX_
     lam, phi, psi = (np.array(x, complex) for x in (lam, phi, psi))
     m, r, N = phi.shape
     G = np.stack([M, C, K], axis=-1).reshape(m, N * N, 3)
-    right = np.concatenate([np.swapaxes(M, 1, 2), np.swapaxes(C, 1, 2), np.swapaxes(K, 1, 2)], axis=2)
+    right = np.concatenate([np.swapaxes(M, 1, 2), np.swapaxes(C, 1, 2)], axis=2)
     left = np.concatenate([M, C], axis=2)
     # M phi, C phi and M^T psi, C^T psi of the current vectors, kept up to date
-    P, L = real_times(phi, right), real_times(psi, left)
+    P = real_times(phi, np.concatenate([right, np.swapaxes(K, 1, 2)], axis=2))
+    L = real_times(psi, left)
     s = lam[..., None]
     Qp = s * s * P[..., :N] + s * P[..., N:2 * N] + P[..., 2 * N:]
     lam = lam + _functional_shift(psi.reshape(-1, N), P[..., :N].reshape(-1, N), P[..., N:2 * N].reshape(-1, N),
                                   Qp.reshape(-1, N), lam.ravel()).reshape(m, r)
-    right = right[..., :2 * N]
     work = np.empty((m, r, N * N, 2))
     eta = np.full(lam.shape, np.inf)
     act = np.ones(lam.shape, bool)
