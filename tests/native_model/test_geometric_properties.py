@@ -177,3 +177,89 @@ def test_controlled_dynamic_transient_saturates_at_the_limit(model):
     opened = gs.dynamic_transient(qs.open_loop, 2).result
     assert not qs.open_loop.propagators.controlled
     assert np.all(opened.voltages == 0.0) and not np.any(opened.saturated)
+
+
+def _fields(r):
+    return {f: getattr(r, f) for f in ("time", "crank_angle", "q", "dq", "voltages", "saturated")}
+
+
+def _check_joined(run3, run4, samples, w):
+    """An n-cycle transient is the first n cycles of a longer one (every field, exactly: the
+    same computation), its last sample the state the next cycle starts from; the time runs
+    uniformly over the cycles (``samples`` per cycle) and the crank angle is ``w t``."""
+    a, b = _fields(run3.result), _fields(run4.result)
+    n = 3 * samples + 1
+    for f in a:
+        assert a[f].shape[0] == n and b[f].shape[0] == n + samples, f
+        np.testing.assert_array_equal(a[f], b[f][:n], err_msg=f)
+    np.testing.assert_allclose(a["time"], np.arange(n) * 2 * np.pi / (w * samples), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["crank_angle"], w * a["time"], rtol=0, atol=1e-12)
+    assert len(run3.iterations) == len(run3.change) == len(run3.strains) == 3
+    assert all(i >= 1 for i in run3.iterations) and max(run3.change) < gs.FIXED_POINT_TOL
+
+
+def test_dynamic_march_joins_its_cycles_and_decays_to_the_steady_cycle(model, steady):
+    """Paper scheme, from rest. Each cycle's strain table holds that cycle's element strains at
+    its S + 1 boundaries (not periodic: a transient). The deviation of cycle c from the steady
+    cycle (the fixed point of the periodic problem) falls every cycle by about the largest
+    Floquet multiplier (0.335): measured factors 0.45, 0.26, 0.30; asserted < 0.6 per cycle
+    and < 5 % of the peak after the fourth (measured 3.9 %)."""
+    w = model.cfg.operation.crank_speed
+    run3, run4 = gs.dynamic_march(model, S, 3), gs.dynamic_march(model, S, 4)
+    _check_joined(run3, run4, S, w)
+    ang = np.arange(S + 1) * 2 * np.pi / S
+    base = gs._base(model)
+    for c, table in enumerate(run3.strains):
+        assert not table.periodic
+        np.testing.assert_array_equal(table.angles, ang)
+        np.testing.assert_array_equal(table.strains,
+                                      gs.element_strains(base, run3.result.q[c * S:(c + 1) * S + 1], ang))
+    q_ss = steady.result.response.q
+    dev = [np.abs(run4.result.q[c * S:(c + 1) * S + 1] - q_ss).max() / np.abs(q_ss).max() for c in range(4)]
+    assert all(dev[c + 1] < 0.6 * dev[c] for c in range(3)) and dev[-1] < 0.05, dev
+
+
+def test_controlled_dynamic_march_saturates_at_the_limit(model):
+    """The paper-scheme transient closed by the velocity feedback (20 V offset), limited to
+    15 V: every applied voltage within the limit, the saturated subintervals at exactly
+    +-15 V; unlimited, the law exceeds it."""
+    gains = _velocity_feedback(model, S)
+    run = gs.dynamic_march(model, S, 2, limit=15.0, control=True, gains=gains).result
+    sat = np.asarray(run.saturated, bool)
+    assert sat.any() and np.all(np.abs(run.voltages) <= 15.0)
+    assert np.all(np.max(np.abs(run.voltages[sat]), axis=1) == 15.0)
+    free = gs.dynamic_march(model, S, 2, control=True, gains=gains).result
+    assert np.max(np.abs(free.voltages)) > 15.0 and not np.any(free.saturated)
+
+
+def test_dynamic_transient_joins_its_cycles(model):
+    """The Radau transient (dense output every 6 degrees): as the paper scheme's, and its strain
+    tables are the stage strains of each cycle (non-periodic, at the stage angles)."""
+    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    run3, run4 = gs.dynamic_transient(qs, 3), gs.dynamic_transient(qs, 4)
+    _check_joined(run3, run4, 60, model.cfg.operation.crank_speed)
+    for table in run3.strains:
+        assert not table.periodic and table.strains.shape == (3 * STEPS, len(model.mesh.elements))
+        np.testing.assert_array_equal(table.angles, qs.angles)
+    assert not np.array_equal(run3.strains[0].strains, run3.strains[2].strains)
+
+
+def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(model, monkeypatch):
+    """The Radau fixed point (60 steps, 0.2 s): its cycle returns to its start to the shooting
+    solve's residual (SHOOTING_RTOL = 1e-10; measured 6.7e-12 of the peak state, tol 1e-9), its
+    strain table holds the element strains of its own stage displacements at the stage angles,
+    its iteration count is the cap it needs (n converges, n - 1 is reported as not converging)."""
+    sol = gs.dynamic_steady_cycle(model, STEPS)
+    y = _state(sol.result.response)
+    assert np.abs(y[0] - sol.result.y0).max() <= 1e-12 * np.abs(y).max()
+    assert np.abs(y[-1] - sol.result.y0).max() <= 1e-9 * np.abs(y).max()
+    assert sol.propagators.subintervals == STEPS and not sol.propagators.controlled
+    stage_q = gs._stage_displacements(sol.propagators, sol.result.y0)
+    np.testing.assert_array_equal(sol.strains.strains, gs.element_strains(gs._base(model), stage_q, sol.strains.angles))
+    n = sol.iterations[0]
+    assert len(sol.change) == 1 and sol.change[0] < gs.FIXED_POINT_TOL and 2 < n
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
+    assert gs.dynamic_steady_cycle(model, STEPS).iterations == [n]
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
+    with pytest.raises(NumericalError, match="fixed-point iterations"):
+        gs.dynamic_steady_cycle(model, STEPS)
