@@ -9,6 +9,7 @@ tracking through a crossing of two eigenvalues.
 
 import numpy as np
 import pytest
+import scipy.linalg
 
 from native_model.assembly import System, assemble, build_model
 from native_model.modes import complex_modes, continued_modes, first_order, frozen_modes, mac, state_space
@@ -225,3 +226,60 @@ def test_frozen_modes_are_the_mass_normalised_eigenpairs_at_each_angle(paper_mod
     full = frozen_modes(paper_model, angles[:1])[0]
     assert full.frequencies_hz.shape == (paper_model.n_dof,)
     np.testing.assert_array_equal(full.frequencies_hz[:4], fm[0].frequencies_hz)
+
+
+@pytest.mark.parametrize("fraction, refused", [(0.5, True), (0.995, True), (1.005, False), (2.0, False)])
+def test_the_singular_threshold_is_relative_to_the_largest_omega_squared(paper_model, monkeypatch,
+                                                                         fraction, refused):
+    """The stiffness with its lowest mode moved to ``omega^2 = f SINGULAR_RTOL omega_max^2`` (a
+    rank-one change ``K + (w - w_1) M phi_1 phi_1^T M``, every other mode unchanged, so a
+    single near-zero mode): refused below f = 1, accepted above. The threshold is relative to
+    the largest omega^2 (its neighbour is 0.9905 of it on the paper mesh, measured, hence
+    f = 0.995 and 1.005); eigh returns the moved omega^2 to 6e-7 relative (measured), far
+    inside those 0.5 % margins."""
+    from dataclasses import replace
+
+    import native_model.modes as modes_module
+    from native_model.errors import NumericalError
+    production = modes_module.assemble
+
+    def moved(*args, **kw):
+        s = production(*args, **kw)
+        K, M = s.K_structural[0], s.M[0]
+        w2, Phi = scipy.linalg.eigh(K, M)             # M-orthonormal shapes
+        Mp = M @ Phi[:, 0]
+        K2 = K + (fraction * modes_module.SINGULAR_RTOL * w2[-1] - w2[0]) * np.outer(Mp, Mp)
+        return replace(s, K_structural=K2[None])
+
+    monkeypatch.setattr(modes_module, "assemble", moved)
+    if refused:
+        with pytest.raises(NumericalError, match="singular"):
+            frozen_modes(paper_model, [0.3])
+    else:
+        f = frozen_modes(paper_model, [0.3])[0].frequencies_hz
+        w2 = (2 * np.pi * f) ** 2
+        assert w2[0] == pytest.approx(fraction * modes_module.SINGULAR_RTOL * w2[-1], rel=1e-4)
+
+
+def test_a_continuation_step_is_lost_on_a_changed_shape_or_two_modes_on_one_eigenvalue():
+    """The step check of the continuation (:func:`modes._lost`), on unit vectors: a shape with
+    MAC 0.5 or 0.85 to the previous angle's is lost (below TRACK_MAC_MIN = 0.9), one with MAC
+    0.92 is kept; two retained modes on one eigenvalue (relative distance 1e-10) are lost, 1e-6
+    apart they are two modes; an unconverged pair (backward error 1e-8) is lost."""
+    from native_model.modes import _lost
+    e1, e2 = np.eye(3)[0], np.eye(3)[1]
+    lam = np.array([[-1.0 + 100.0j, -2.0 + 300.0j]])           # one chain, two pairs
+    prev = np.stack([e1, np.eye(3)[2]])[None].astype(complex)
+    ok = np.array([[1e-14, 1e-14]])
+
+    def with_mac(m):
+        v = np.sqrt(m) * e1 + 1j * np.sqrt(1 - m) * e2
+        return np.stack([v, np.eye(3)[2]])[None]
+    assert not _lost(lam, with_mac(0.92), prev, ok)[0]
+    assert _lost(lam, with_mac(0.85), prev, ok)[0] and _lost(lam, with_mac(0.5), prev, ok)[0]
+    same = lam.copy()
+    same[0, 1] = lam[0, 0] * (1 + 1e-10)
+    assert _lost(same, prev, prev, ok)[0]
+    same[0, 1] = lam[0, 0] * (1 + 1e-6)
+    assert not _lost(same, prev, prev, ok)[0]
+    assert _lost(lam, prev, prev, np.array([[1e-14, 1e-8]]))[0]
