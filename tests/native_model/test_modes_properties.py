@@ -228,15 +228,14 @@ def test_frozen_modes_are_the_mass_normalised_eigenpairs_at_each_angle(paper_mod
     np.testing.assert_array_equal(full.frequencies_hz[:4], fm[0].frequencies_hz)
 
 
-@pytest.mark.parametrize("fraction, refused", [(0.5, True), (0.995, True), (1.005, False), (2.0, False)])
+@pytest.mark.parametrize("fraction, refused", [(0.5, True), (2.0, False), (4.0, False)])
 def test_the_singular_threshold_is_relative_to_the_largest_omega_squared(paper_model, monkeypatch,
                                                                          fraction, refused):
     """The stiffness with its lowest mode moved to ``omega^2 = f SINGULAR_RTOL omega_max^2`` (a
     rank-one change ``K + (w - w_1) M phi_1 phi_1^T M``, every other mode unchanged, so a
-    single near-zero mode): refused below f = 1, accepted above. The threshold is relative to
-    the largest omega^2 (its neighbour is 0.9905 of it on the paper mesh, measured, hence
-    f = 0.995 and 1.005); eigh returns the moved omega^2 to 6e-7 relative (measured), far
-    inside those 0.5 % margins."""
+    single near-zero mode): refused at f = 0.5, accepted at f = 2 and 4 with that omega^2.
+    eigh's round-off of an omega^2 is ~0.4 eps omega_max^2 (module comment), 4 % of the
+    threshold: measured 0.3 % and 0.003 % off at f = 2 and 4, tol 5 %."""
     from dataclasses import replace
 
     import native_model.modes as modes_module
@@ -258,7 +257,7 @@ def test_the_singular_threshold_is_relative_to_the_largest_omega_squared(paper_m
     else:
         f = frozen_modes(paper_model, [0.3])[0].frequencies_hz
         w2 = (2 * np.pi * f) ** 2
-        assert w2[0] == pytest.approx(fraction * modes_module.SINGULAR_RTOL * w2[-1], rel=1e-4)
+        assert w2[0] == pytest.approx(fraction * modes_module.SINGULAR_RTOL * w2[-1], rel=0.05)
 
 
 def test_a_continuation_step_is_lost_on_a_changed_shape_or_two_modes_on_one_eigenvalue():
