@@ -27,14 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
-from native_model.assembly import assemble, build_model, point_displacement
+from native_model.assembly import build_model, point_displacement
 from native_model.cycle_metrics import cycle_metrics, last_cycle, peak_rms
 from native_model.errors import InputError, NumericalError
 from native_model.geometric import FIXED_POINT_TOL, QuasiStaticSteps, dynamic_steady_cycle, dynamic_transient
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
-from native_model.simulation import Propagation, march, precompute, steady_state
+from native_model.simulation import Propagation, march, precompute, sensor_voltage_operator, steady_state
 
 
 @dataclass(frozen=True)
@@ -174,8 +174,7 @@ def _native_steady(cfg: Config, mesh, steps: int) -> dict:
     per = prop.samples_per_cycle
     ang = np.arange(per) * 2 * np.pi / per
     mid = coupler_midpoint(model, ss.response.q[:-1], ang)
-    Ds = assemble(model, ang, cfg.operation.crank_speed, damping="none").D_s
-    vs = np.einsum("nij,nj->ni", Ds, ss.response.q[:-1])
+    vs = np.einsum("nij,nj->ni", sensor_voltage_operator(model, ang), ss.response.q[:-1])
     T = cfg.operation.period
     return {"time": np.arange(per) * T / per, "coupler_mid": mid, "sensor_voltages": vs,
             "floquet_max_abs": ss.floquet_max_abs, "dof": model.n_dof, "fixed_point": fixed,

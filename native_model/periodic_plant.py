@@ -23,7 +23,7 @@ import numpy as np
 
 from native_model.assembly import LinkageModel, assemble
 from native_model.errors import InputError, NumericalError
-from native_model.simulation import Propagation, coupler_midpoint_operator, precompute
+from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, sensor_voltage_operator
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,7 @@ def nodal_translation_output(model: LinkageModel, S: int) -> np.ndarray:
 
 def sensor_output(model: LinkageModel, S: int) -> np.ndarray:
     """``(S, n_s, 2N)``: PVDF sensor voltages ``D_s q`` at each boundary, V."""
-    cfg = model.cfg
-    Ds = assemble(model, boundary_angles(S), cfg.operation.crank_speed, damping="none").D_s
-    return _on_state(Ds)
+    return _on_state(sensor_voltage_operator(model, boundary_angles(S)))
 
 
 def strain_energy_factor(model: LinkageModel, S: int) -> np.ndarray:

@@ -26,7 +26,13 @@ from native_model.element import PiezoCoupling, local_matrices
 from native_model.errors import InputError
 from native_model.modes import complex_modes, frozen_modes
 from native_model.parameters import Config
-from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, steady_state
+from native_model.simulation import (
+    Propagation,
+    coupler_midpoint_operator,
+    precompute,
+    sensor_voltage_operator,
+    steady_state,
+)
 from native_model.terms import assembled_terms, element_terms, term_constants
 from reference_bundle.files import quantity_entry
 from reference_bundle.spec import FORMAT_NAME, FORMAT_VERSION, QUANTITIES, TERMS_OF, term_name
@@ -165,7 +171,7 @@ def response_stage(model: LinkageModel, S: int) -> dict:
     prop = precompute(model, Propagation.of(model.cfg, S, control=True, scheme="paper"))  # outputs at the S + 1 boundaries
     bnd = np.arange(S + 1) * 2 * np.pi / S
     Cmid = coupler_midpoint_operator(model, bnd)
-    Ds = assemble(model, bnd, model.cfg.operation.crank_speed, damping="none").D_s
+    Ds = sensor_voltage_operator(model, bnd)
     out = {"responses.time": np.arange(S + 1) * prop.dt}
     for name, on in (("uncontrolled", False), ("controlled", True)):
         ss = steady_state(prop if on else prop.open_loop)

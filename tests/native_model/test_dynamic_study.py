@@ -55,7 +55,7 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
     again, r = _one_more_iteration(model, (ss_q, own), prop, corr, ang)
     assert gs._relative_change(again, own) < gs.FIXED_POINT_TOL
     peak = np.abs(case.steady_coupler_mid).max()
-    Cmid = _outputs(model, cfg, S)[0]
+    Cmid = _outputs(model, S)[0]
     mid_again = np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], r.q)
     assert np.abs(mid_again - case.steady_coupler_mid).max() < 1e-5 * peak
     assert np.abs(case.steady_coupler_mid - np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], ss_q)).max() \
