@@ -332,8 +332,8 @@ ANCHOR_EVERY = 30
 RQI_MAX_ITER = 4
 #: Backward error of a continued pair (:func:`_backward_error_at`, right and left) at which the
 #: iteration stops. On the paper mesh (S = 360) a converged pair's is 6e-17 .. 6e-16 (median by
-#: mode); 3e-13 leaves the vectors 9e-14 off 40-digit arithmetic at the angle where they differ
-#: most from the dense ones (which are 2.4e-10 off there), at 1.29 LU factorisations per mode
+#: mode); 3e-13 leaves the vectors 3e-13 off 40-digit arithmetic at the angle where they differ
+#: most from the dense ones (which are 1.9e-10 off there), at 1.29 LU factorisations per mode
 #: and angle; 3e-12 left them 6e-10 off, at 1.25.
 RQI_TOL = 3e-13
 #: ... or when an iteration no longer reduces it by this factor (the floor reached).

@@ -305,8 +305,9 @@ def _difference(cm, dense):
 #: Continuation against the dense tracked modes. Eigenvalues: the dense solver's own error on
 #: this unbalanced pencil is ~1e-11 relative (40-digit check in test_modes; measured 1.3e-11
 #: here), so 1e-10. Vectors: the near-degenerate modes 4 and 5 (gap 0.2 %) make the dense
-#: vectors the less accurate side: at the angle of the largest difference (2.4e-10, mode 5)
-#: they are 2.4e-10 off 40-digit arithmetic, the continued ones 9e-14; so 2e-9.
+#: vectors the less accurate side: at the angle of the largest difference (1.9e-10, mode 5;
+#: 2.3e-10 for the left vectors) they are 1.9e-10 off 40-digit arithmetic, the continued ones
+#: 3e-13; so 2e-9.
 LAM_TOL, VEC_TOL = 1e-10, 2e-9
 
 
