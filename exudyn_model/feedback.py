@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Protocol
 
 import exudyn.itemInterface as eii
@@ -103,6 +104,7 @@ class PeriodicStateFeedback:
             raise InputError(f"feedback limit: must be positive or None (got {self.limit})")
         object.__setattr__(self, "gains", g)
         object.__setattr__(self, "offsets", o)
+        object.__setattr__(self, "_last", [None, 0])   # (crank angle, subinterval) of the last lookup
 
     @property
     def n_actuators(self) -> int:
@@ -125,13 +127,16 @@ class PeriodicStateFeedback:
         return math.floor(x) % S
 
     def _raw(self, crank_angle, x):
-        k = self.subinterval(crank_angle)
+        last = self._last    # Newton evaluates the law many times at one crank angle
+        if last[0] != crank_angle:
+            last[:] = crank_angle, self.subinterval(crank_angle)
+        k = last[1]
         return k, self.gains[k] @ x + self.offsets[k]
 
     def voltages(self, t, crank_angle, x):
         """Clipped voltages, V."""
         _k, v = self._raw(crank_angle, x)
-        return v if self.limit is None else np.clip(v, -self.limit, self.limit)
+        return v if self.limit is None else np.minimum(np.maximum(v, -self.limit), self.limit)
 
     def jacobian(self, t, crank_angle, x):
         """The gain set, with the rows of saturated actuators zero."""
@@ -187,7 +192,9 @@ class ActuatorCouples:
     ref_y: np.ndarray
 
     def _slopes(self, q):
-        sx, sy = self.ref_x + q[self.ix], self.ref_y + q[self.iy]
+        s = self._ref + q[self._ixy]
+        e = self.ix.size
+        sx, sy = s[:e], s[e:]
         return sx, sy, sx * sx + sy * sy
 
     def force(self, q, v):
@@ -198,25 +205,38 @@ class ActuatorCouples:
         patch ends share a node).
         """
         sx, sy, r2 = self._slopes(q)
-        tau = self.sign * self.moment_per_volt * v[self.actuator]
-        return (np.bincount(self.ix, -tau * sy / r2, minlength=q.size)
-                + np.bincount(self.iy, tau * sx / r2, minlength=q.size))
+        g = self._per_volt * v[self.actuator] / r2
+        return np.bincount(self._ixy, np.concatenate([-g * sy, g * sx]), minlength=q.size)
+
+    @cached_property
+    def _per_volt(self) -> np.ndarray:
+        return self.sign * self.moment_per_volt
+
+    @cached_property
+    def _ixy(self) -> np.ndarray:
+        return np.concatenate([self.ix, self.iy])
+
+    @cached_property
+    def _ref(self) -> np.ndarray:
+        return np.concatenate([self.ref_x, self.ref_y])
 
     def derivatives(self, q, v):
         """``df/dv`` ``(k, n_a)`` and ``df/dq`` ``(k, k)`` of :meth:`force`."""
         k = q.size
         sx, sy, r2 = self._slopes(q)
-        per_volt = self.sign * self.moment_per_volt
+        per_volt = self._per_volt
         tau = per_volt * v[self.actuator]
-        dfdv = np.zeros((k, v.size))
-        np.add.at(dfdv, (self.ix, self.actuator), -per_volt * sy / r2)
-        np.add.at(dfdv, (self.iy, self.actuator), per_volt * sx / r2)
-        dfdq = np.zeros((k, k))
+        n_a = v.size
+        ix, iy = self.ix, self.iy
+        dfdv = np.bincount(np.concatenate([ix, iy]) * n_a + np.concatenate([self.actuator, self.actuator]),
+                           np.concatenate([-per_volt * sy / r2, per_volt * sx / r2]),
+                           minlength=k * n_a).reshape(k, n_a)
         r4 = r2 * r2
-        np.add.at(dfdq, (self.ix, self.ix), 2 * tau * sx * sy / r4)
-        np.add.at(dfdq, (self.ix, self.iy), tau * (2 * sy * sy / r4 - 1 / r2))
-        np.add.at(dfdq, (self.iy, self.ix), tau * (1 / r2 - 2 * sx * sx / r4))
-        np.add.at(dfdq, (self.iy, self.iy), -2 * tau * sx * sy / r4)
+        rows, cols = np.concatenate([ix, ix, iy, iy]), np.concatenate([ix, iy, ix, iy])
+        dfdq = np.bincount(rows * k + cols,
+                           np.concatenate([2 * tau * sx * sy / r4, tau * (2 * sy * sy / r4 - 1 / r2),
+                                           tau * (1 / r2 - 2 * sx * sx / r4), -2 * tau * sx * sy / r4]),
+                           minlength=k * k).reshape(k, k)
         return dfdv, dfdq
 
 
@@ -257,38 +277,42 @@ class FeedbackLoop:
         self.n = law.n_actuators
         self.calls = 0
         self.error: Exception | None = None
-        self._offsets_time = None
-        self._offsets = None
+        # z = ref + A u and zt = A ut of the map's measured rows in one product with the
+        # object's [q; qt] (the map reads the columns `sel` of the object's coordinates)
+        self._AT = np.zeros((self.cols.size, state_map.A.shape[0]))
+        self._AT[self.sel] = state_map.A.T
+        self._rigid_time = None
+        self._rigid = None
         self._grid = np.zeros(0)
-        self._grid_offsets = None
+        self._grid_rigid = None
 
     def prepare(self, times) -> None:
-        """Compute the rigid-motion offsets of the native state at `times` in one call.
+        """Compute the rigid parts of the native state at `times` in one call.
 
         Exudyn evaluates the loop at the end times of its steps, many times per step; the
-        offsets at those (uniformly spaced) times are then looked up instead of being
+        rigid parts at those (uniformly spaced) times are then looked up instead of being
         computed at every new time. Other times are computed when they occur.
         """
         self._grid = np.asarray(times, float)
         drive = [self.drive(t) for t in self._grid]
-        self._grid_offsets = self.map.rigid_offsets(np.array([d[0] for d in drive]),
-                                                    np.array([d[1] for d in drive]))
+        self._grid_rigid = self.map.rigid_state(np.array([d[0] for d in drive]), np.array([d[1] for d in drive]))
 
-    def _rigid_offsets(self, t, th, om):
+    def _rigid_at(self, t, th, om):
         g = self._grid
         if g.size > 1:
             i = int(round((t - g[0]) / (g[1] - g[0])))
             if 0 <= i < g.size and g[i] == t:
-                return self._grid_offsets[0][i:i + 1], self._grid_offsets[1][i:i + 1]
-        return self.map.rigid_offsets([th], [om])
+                return self._grid_rigid[i]
+        return self.map.rigid_state([th], [om])[0]
 
-    def _state(self, t, q, qt):
-        th, om = self.drive(t)
-        if self._offsets_time != t:   # Newton iterates many times at one t
-            self._offsets = self._rigid_offsets(t, th, om)
-            self._offsets_time = t
-        dq, dqt = self.map.state(q[self.sel], qt[self.sel], th, om, self._offsets)
-        return th, np.concatenate([dqt[0], dq[0]])
+    def _state(self, t, Q):
+        """Crank angle and native state ``x`` at object coordinates and velocities ``Q = [q; qt]``."""
+        if self._rigid_time != t:   # Newton iterates many times at one t
+            th, om = self.drive(t)
+            self._rigid = self._rigid_at(t, th, om)
+            self._th, self._rigid_time = th, t
+        Z = Q @ self._AT
+        return self._th, self.map.physical_state(Z[0] + self.map.ref, Z[1], self._rigid)
 
     def _voltages(self, t, th, x):
         self.calls += 1
@@ -297,7 +321,7 @@ class FeedbackLoop:
         except Exception as exc:  # re-raised by integrate() after Exudyn has stopped
             self.error = self.error or exc
             return np.zeros(self.n)
-        if v.shape != (self.n,) or not np.all(np.isfinite(v)):
+        if v.shape != (self.n,) or not np.isfinite(v).all():
             self.error = self.error or NumericalError(
                 f"controller returned {v!r} at t = {t:g} s (need {self.n} finite voltages)")
             return np.zeros(self.n)
@@ -305,17 +329,18 @@ class FeedbackLoop:
 
     def force(self, mbs, t, item, q, qt):
         """Exudyn force user function: the actuator couples' generalized forces."""
-        q, qt = np.asarray(q), np.asarray(qt)
-        th, x = self._state(t, q, qt)
-        return self.couples.force(q, self._voltages(t, th, x))
+        Q = np.array((q, qt), float)
+        th, x = self._state(t, Q)
+        return self.couples.force(Q[0], self._voltages(t, th, x))
 
     def jacobian(self, mbs, t, item, q, qt, f_ode2, f_ode2_t):
         """Exudyn Jacobian user function: ``-(f_ode2 df/dq + f_ode2_t df/dq_t)``."""
-        q, qt = np.asarray(q), np.asarray(qt)
+        Q = np.array((q, qt), float)
+        q, qt = Q
         k = q.size
         if not self.use_jacobian:
             return np.zeros((k, k))
-        th, x = self._state(t, q, qt)
+        th, x = self._state(t, Q)
         v = self._voltages(t, th, x)
         dfdv, dfdq = self.couples.derivatives(q, v)
         try:
@@ -324,16 +349,14 @@ class FeedbackLoop:
             self.error = self.error or exc
             return np.zeros((k, k))
         dx_du, dx_dut = self.map.jacobian(q[self.sel], qt[self.sel])
-        Jq, Jqt = dfdq, np.zeros((k, k))
-        B = dfdv @ dvdx
-        Jq[:, self.sel] += B @ dx_du
-        Jqt[:, self.sel] += B @ dx_dut
-        return -(f_ode2 * Jq + f_ode2_t * Jqt)
+        # the chain df/dv dv/dx dx/du contracted from its small (actuator) side
+        J = -f_ode2 * dfdq
+        J[:, self.sel] -= dfdv @ (dvdx @ (f_ode2 * dx_du + f_ode2_t * dx_dut))
+        return J
 
     def voltages_at(self, t, U, Ut) -> np.ndarray:
         """The law's voltages at global ODE2 coordinates ``U, Ut`` (a converged state)."""
-        q, qt = np.asarray(U)[self.cols], np.asarray(Ut)[self.cols]
-        th, x = self._state(t, q, qt)
+        th, x = self._state(t, np.array((np.asarray(U)[self.cols], np.asarray(Ut)[self.cols])))
         return self._voltages(t, th, x)
 
 

@@ -197,32 +197,42 @@ class NativeStateMap:
         """Index of each native DOF in the blocks (X, Y, rotation) of ``m`` points."""
         return self.component * (self.ref.size // 4) + self.point
 
-    def rigid_offsets(self, crank_angle, omega):
-        """The rigid parts subtracted by :meth:`state`: ``(n, 3 m)`` positions/angles and rates.
+    @cached_property
+    def _x_index(self) -> np.ndarray:
+        """Positions of ``x = [qdot, q]`` (native order) in ``[rates, displacements]`` (blocks of ``m``)."""
+        return np.concatenate([self.flat, self.ref.size * 3 // 4 + self.flat])
 
-        Blocks of ``m``: X, Y, link angle (and velocities, link rate).
+    def rigid_state(self, crank_angle, omega) -> np.ndarray:
+        """The rigid parts subtracted by :meth:`physical_state`: ``(n, 6 m)``.
+
+        Blocks of ``m``: X, Y velocities, link rates, X, Y positions, link angles.
         """
         pos, vel, ang, rate = self.rigid.at(crank_angle, omega)
-        return (np.concatenate([pos[..., 0], pos[..., 1], ang], axis=-1),
-                np.concatenate([vel[..., 0], vel[..., 1], rate], axis=-1))
+        return np.concatenate([vel[..., 0], vel[..., 1], rate, pos[..., 0], pos[..., 1], ang], axis=-1)
 
-    def state(self, u, ut, crank_angle, omega, offsets=None):
-        """Native ``q, qdot`` ``(n, n_dof)`` from coordinates ``u, ut`` ``(n, k)`` or ``(k,)``.
+    def physical_state(self, z, zt, rigid) -> np.ndarray:
+        """``x = [qdot, q]`` ``(..., 2 n_dof)`` from the measured rows ``z = ref + A u``,
+        ``zt = A ut`` ``(..., 4 m)`` and the rigid parts `rigid` ``(..., 6 m)`` of :meth:`rigid_state`.
 
-        `offsets` may pass ``self.rigid_offsets(crank_angle, omega)`` when already known.
+        The same few array operations for one state (the feedback inside Newton) and for many.
         """
-        u, ut = np.atleast_2d(u), np.atleast_2d(ut)
         m = self.ref.size // 4
-        if offsets is None:
-            n = u.shape[0]
-            offsets = self.rigid_offsets(np.broadcast_to(crank_angle, (n,)), np.broadcast_to(omega, (n,)))
-        z = self.ref + u @ self.A.T
-        zt = ut @ self.A.T
-        sx, sy, sxt, syt = z[:, 2 * m:3 * m], z[:, 3 * m:], zt[:, 2 * m:3 * m], zt[:, 3 * m:]
-        q = np.concatenate([z[:, :2 * m], np.arctan2(sy, sx)], axis=1) - offsets[0]
-        q[:, 2 * m:] = wrap_angle(q[:, 2 * m:])
-        qt = np.concatenate([zt[:, :2 * m], (sx * syt - sy * sxt) / (sx * sx + sy * sy)], axis=1) - offsets[1]
-        return q[:, self.flat], qt[:, self.flat]
+        sx, sy, sxt, syt = z[..., 2 * m:3 * m], z[..., 3 * m:], zt[..., 2 * m:3 * m], zt[..., 3 * m:]
+        y = np.concatenate([zt[..., :2 * m], (sx * syt - sy * sxt) / (sx * sx + sy * sy),
+                            z[..., :2 * m], np.arctan2(sy, sx)], axis=-1) - rigid
+        a = y[..., 5 * m:]      # wrap_angle, in place
+        a += np.pi
+        np.remainder(a, 2.0 * np.pi, out=a)
+        a -= np.pi
+        return y[..., self._x_index]
+
+    def state(self, u, ut, crank_angle, omega):
+        """Native ``q, qdot`` ``(n, n_dof)`` from coordinates ``u, ut`` ``(n, k)`` or ``(k,)``."""
+        u, ut = np.atleast_2d(u), np.atleast_2d(ut)
+        n = u.shape[0]
+        rigid = self.rigid_state(np.broadcast_to(crank_angle, (n,)), np.broadcast_to(omega, (n,)))
+        x = self.physical_state(self.ref + u @ self.A.T, ut @ self.A.T, rigid)
+        return x[:, self.n_dof:], x[:, :self.n_dof]
 
     def jacobian(self, u, ut):
         """Derivatives of the physical state ``x = [qdot, q]`` w.r.t. ``u`` and ``ut``.
