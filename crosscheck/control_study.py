@@ -119,6 +119,16 @@ TRANSIENT_RANK_TOL = 1e-6
 #: first two; the open-loop plant's multipliers are 0.347-0.348 with or without them); the
 #: uncontrolled and the MPC rows change by < 0.002.
 TRANSIENT_SKIP = 2
+#: Singular directions of the transient's differences within this factor of the floor it
+#: stalls at are cut from :func:`transient_floquet`. Measured: the MPC on its matched native
+#: plant decays by 0.04-0.09 per cycle to a floor of 2e-7 (the QP's) by cycle 7, and the
+#: floor's differences gave a spurious 0.49-1.6; with the cut 0.073. The Exudyn rows'
+#: transients do not stall in 10 cycles (unchanged).
+TRANSIENT_FLOOR_FACTOR = 10.0
+#: A stall of the differences counts as the floor only below this fraction of the first
+#: kept one (solver tolerances are 1e-6..1e-8 of the state; a transient of several modes
+#: may grow for a cycle on its way down, as in the tests' affine map at 1e-3).
+TRANSIENT_FLOOR_LEVEL = 1e-4
 #: Input weights tried for the LQR (dimensionless: volts in units of the limit, outputs in
 #: units of the open-loop peak), from aggressive to gentle.
 R_GRID = tuple(10.0 ** np.arange(-3.0, 2.01, 0.25))
@@ -506,16 +516,22 @@ def transient_floquet(cycle_states: np.ndarray, skip: int = TRANSIENT_SKIP,
     map, with the plant's own transient as the perturbed runs). Needs no linearisation of
     the plant: used on Exudyn, checked against the exact Jacobian on the native plants.
     The first `skip` cycle starts are left out (:data:`TRANSIENT_SKIP`: "near" excludes
-    the start of a transient from rest).
+    the start of a transient from rest); once the differences stall below
+    :data:`TRANSIENT_FLOOR_LEVEL` of the first (one no smaller than the one before: the
+    solver's floor), directions within :data:`TRANSIENT_FLOOR_FACTOR` of the
+    smallest difference are noise, not transient, and are cut from the DMD.
     """
     x = np.asarray(cycle_states, float)[skip:]
     x = x / (np.max(np.abs(x), axis=0) + 1e-300)
     d = np.diff(x, axis=0).T
     if d.shape[1] < 3:
         raise InputError(f"transient_floquet: needs at least 4 cycle starts after the first {skip}")
+    size = np.linalg.norm(d, axis=0)
+    stall = np.nonzero((size[1:] >= size[:-1]) & (size[:-1] < TRANSIENT_FLOOR_LEVEL * size[0]))[0]
+    floor = TRANSIENT_FLOOR_FACTOR * np.min(size[stall[0]:]) if stall.size else 0.0
     X, Y = d[:, :-1], d[:, 1:]
     U, sv, Vt = np.linalg.svd(X, full_matrices=False)
-    r = int(np.sum(sv > rank_tol * sv[0]))
+    r = max(1, int(np.sum(sv > max(rank_tol * sv[0], floor))))
     A = U[:, :r].T @ Y @ Vt[:r].T / sv[:r]
     mu = np.linalg.eigvals(A)
     return mu[np.argsort(-np.abs(mu))]

@@ -121,3 +121,29 @@ def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map(
     assert abs(np.abs(wrong[0]) - 1.0) < 1e-6
     # by default the first TRANSIENT_SKIP starts (the far start of a transient from rest) are left out
     assert np.array_equal(transient_floquet(seen), transient_floquet(seen[TRANSIENT_SKIP:], skip=0))
+
+
+def test_transient_floquet_leaves_out_the_solver_floor(monkeypatch):
+    """A transient that decays into a solver floor: 20 iterates of an affine cycle map
+    (slowest pair |mu| = 0.316) carrying noise at 1e-6 of the state, as a QP or Newton
+    tolerance leaves. Once the differences stall, the DMD keeps only the directions above
+    the floor: the slowest multiplier to 3e-3 (measured <= 2e-3 for four of five noise
+    seeds; in the fifth the differences stall above the floor level and nothing is cut);
+    without that cut the floor's noise is fitted as a mode at 0.7-1.5 (the check can fail)."""
+    import crosscheck.control_study as cs
+
+    rng = np.random.default_rng(2)
+    lam = np.array([0.3 + 0.1j, 0.3 - 0.1j, 0.1, 0.02])
+    blocks = np.diag(lam.real)
+    blocks[0, 1], blocks[1, 0] = lam[0].imag, -lam[0].imag
+    V = rng.standard_normal((4, 4))
+    M = V @ blocks @ np.linalg.inv(V)
+    c = rng.standard_normal(4)
+    x = [rng.standard_normal(4)]
+    for _ in range(19):
+        x.append(M @ x[-1] + c)
+    seen = np.array(x) @ rng.standard_normal((12, 4)).T
+    seen = seen + 1e-6 * np.max(np.abs(seen)) * rng.standard_normal(seen.shape)
+    assert np.abs(cs.transient_floquet(seen)[0]) == pytest.approx(abs(lam[0]), abs=3e-3)
+    monkeypatch.setattr(cs, "TRANSIENT_FLOOR_FACTOR", 0.0)
+    assert np.abs(cs.transient_floquet(seen)[0]) > 0.5
