@@ -285,6 +285,7 @@ class FeedbackLoop:
         self._rigid = None
         self._grid = np.zeros(0)
         self._grid_rigid = None
+        self._last = None
 
     def prepare(self, times) -> None:
         """Compute the rigid parts of the native state at `times` in one call.
@@ -327,11 +328,30 @@ class FeedbackLoop:
             return np.zeros(self.n)
         return v
 
+    def _evaluate(self, t, Q):
+        """Crank angle, native state and voltages at ``Q = [q; qt]``, remembered for :meth:`_recall`."""
+        th, x = self._state(t, Q)
+        v = self._voltages(t, th, x)
+        self._last = t, Q, th, x, v
+        return th, x, v
+
+    def _recall(self, t, Q):
+        """:meth:`_evaluate`, or its last result when that was at the same `t` and ``Q``.
+
+        Newton's last residual is at the state it accepts, so the converged state of a step
+        (the recorded voltages) and the state of a Jacobian update are mostly the last one the
+        force function saw (measured: every post-step state of the cross-check's closed loop).
+        """
+        last = self._last
+        if last is not None and last[0] == t and np.array_equal(last[1], Q):
+            return last[2:]
+        return self._evaluate(t, Q)
+
     def force(self, mbs, t, item, q, qt):
         """Exudyn force user function: the actuator couples' generalized forces."""
         Q = np.array((q, qt), float)
-        th, x = self._state(t, Q)
-        return self.couples.force(Q[0], self._voltages(t, th, x))
+        _th, _x, v = self._evaluate(t, Q)
+        return self.couples.force(Q[0], v)
 
     def jacobian(self, mbs, t, item, q, qt, f_ode2, f_ode2_t):
         """Exudyn Jacobian user function: ``-(f_ode2 df/dq + f_ode2_t df/dq_t)``."""
@@ -340,8 +360,7 @@ class FeedbackLoop:
         k = q.size
         if not self.use_jacobian:
             return np.zeros((k, k))
-        th, x = self._state(t, Q)
-        v = self._voltages(t, th, x)
+        th, x, v = self._recall(t, Q)
         dfdv, dfdq = self.couples.derivatives(q, v)
         try:
             dvdx = np.asarray(self.law.jacobian(t, th, x), float)
@@ -356,8 +375,7 @@ class FeedbackLoop:
 
     def voltages_at(self, t, U, Ut) -> np.ndarray:
         """The law's voltages at global ODE2 coordinates ``U, Ut`` (a converged state)."""
-        th, x = self._state(t, np.array((np.asarray(U)[self.cols], np.asarray(Ut)[self.cols])))
-        return self._voltages(t, th, x)
+        return self._recall(t, np.array((np.asarray(U)[self.cols], np.asarray(Ut)[self.cols])))[2]
 
 
 def add_feedback_object(mbs, nodes, loop: FeedbackLoop) -> int:

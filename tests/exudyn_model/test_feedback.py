@@ -122,6 +122,38 @@ def test_feedback_jacobian_equals_finite_differences(cfg, native_gains):
     assert np.abs(J).max() > 0 and np.abs(Jt).max() > 0
 
 
+def test_the_loop_reuses_its_last_evaluation_only_at_the_same_time_and_state(cfg, native_gains):
+    """The recorded voltages (and the Jacobian) reuse the force function's last law evaluation
+    when it was at the same time and coordinates (Newton's accepted iterate) and evaluate the
+    law afresh otherwise: at another velocity or time they are the law's there (round-off:
+    the loop's product and the post-processing's read the same coordinates), not the
+    remembered ones, which differ by far more (the check can fail)."""
+    Fx, v2 = native_gains
+    m = em.build_linkage(cfg, "paper", 0.3, feedback=em.PeriodicStateFeedback(Fx, v2))
+    loop = m.feedback
+    rng = np.random.default_rng(5)
+    U, Ut = 1e-3 * rng.normal(size=m.n_coordinates), 1e-1 * rng.normal(size=m.n_coordinates)
+    Ut2 = Ut.copy()
+    Ut2[loop.map.cols] += 1e-1 * rng.normal(size=loop.map.cols.size)
+
+    def law_at(t, U, Ut):
+        th, om = m.drive(t)
+        q, qd = native_state(m, U, Ut, th, om)
+        return loop.law.voltages(t, th, np.concatenate([qd[0], q[0]]))
+
+    t = 0.01
+    loop.force(m.mbs, t, 0, U[loop.cols], Ut[loop.cols])
+    calls = loop.calls
+    v = loop.voltages_at(t, U, Ut)
+    assert loop.calls == calls                                    # reused
+    scale = np.abs(v).max()
+    for tt, a, b in ((t + 1e-3, U, Ut), (t, U, Ut2)):
+        vv = loop.voltages_at(tt, a, b)
+        np.testing.assert_allclose(vv, law_at(tt, a, b), rtol=0, atol=1e-12 * scale)
+        assert np.abs(vv - v).max() > 1e-3 * scale
+    assert loop.calls == calls + 2
+
+
 def test_native_state_map_jacobian_equals_finite_differences(cfg):
     """d[q', q]/du and d[q', q]/du' of the map from ANCF coordinates to the native elastic state
     against central differences of the map itself, at a strongly deformed state (slope vectors
