@@ -282,3 +282,27 @@ def test_a_continuation_step_is_lost_on_a_changed_shape_or_two_modes_on_one_eige
     same[0, 1] = lam[0, 0] * (1 + 1e-6)
     assert not _lost(same, prev, prev, ok)[0]
     assert _lost(lam, prev, prev, np.array([[1e-14, 1e-8]]))[0]
+
+
+def test_rayleigh_quotient_iteration_converges_at_least_quadratically(paper_model, paper_cfg):
+    """The two-sided Rayleigh-quotient iteration from the dense pairs of the first five modes
+    (40 degrees, paper speed) perturbed by 1e-4 (every vector entry, relative to the largest,
+    and the eigenvalues): the backward error falls at least quadratically, eta_{k+1} <=
+    10 eta_k^2 (measured 8.5e-3, 3.1e-8, 1.1e-16: faster, as the two-sided iteration is
+    cubic), and the eigenvalues end at the dense ones to the dense solver's accuracy (measured
+    4e-12 relative, tol 1e-10)."""
+    from native_model.modes import rayleigh_quotient_iteration
+    s = assemble(paper_model, np.radians([40.0]), paper_cfg.operation.crank_speed)
+    N, r = paper_model.n_dof, 5
+    cm = complex_modes(s, track=False)
+    lam = cm.lam[:, 0:2 * r:2]
+    phi, psi = (np.swapaxes(V[:, N:, 0:2 * r:2], 1, 2) for V in (cm.X, cm.Xl))
+    rng = np.random.default_rng(0)
+
+    def off(v):
+        return v + 1e-4 * (rng.normal(size=v.shape) + 1j * rng.normal(size=v.shape)) * np.abs(v).max(axis=2, keepdims=True)
+    start = (lam * (1 + 3e-5), off(phi), off(psi))
+    eta = [rayleigh_quotient_iteration(s.M, s.C, s.K, *start, max_iter=k, tol=0.0)[3].max() for k in (1, 2, 3)]
+    assert eta[0] < 0.1 and eta[1] <= 10 * eta[0] ** 2 and eta[2] <= max(10 * eta[1] ** 2, 1e-15), eta
+    got = rayleigh_quotient_iteration(s.M, s.C, s.K, *start, max_iter=3, tol=0.0)[0]
+    assert np.max(np.abs(got - lam) / np.abs(lam)) <= 1e-10
