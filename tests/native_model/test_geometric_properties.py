@@ -263,3 +263,22 @@ def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
     with pytest.raises(NumericalError, match="fixed-point iterations"):
         gs.dynamic_steady_cycle(model, STEPS)
+
+
+def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(model, monkeypatch):
+    """The Radau fixed point reports as its iterations the number of periodic solves it made
+    (counted); a transient cycle that needs n passes converges with a cap of n and is reported
+    as not converging with a cap of n - 1."""
+    calls = []
+    real = gs.steady_state
+    monkeypatch.setattr(gs, "steady_state", lambda prop: calls.append(1) or real(prop))
+    sol = gs.dynamic_steady_cycle(model, STEPS)
+    assert sol.iterations == [len(calls)]
+    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    n = gs.dynamic_transient(qs, 1).iterations[0]
+    assert n > 2
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
+    assert gs.dynamic_transient(qs, 1).iterations == [n]
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
+    with pytest.raises(NumericalError, match="transient cycle"):
+        gs.dynamic_transient(qs, 1)
