@@ -282,3 +282,15 @@ def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(mo
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
     with pytest.raises(NumericalError, match="transient cycle"):
         gs.dynamic_transient(qs, 1)
+
+
+def test_fixed_point_is_the_model_with_its_own_strains_at_one_step_size(model, steady):
+    """The held-force iteration's steady cycle against the direct construction (propagators
+    rebuilt with the converged strain table; the slow test_geometric_linkage checks the O(dt^2)
+    rate of their difference): at S = 180 they differ by 6.6e-3 of the peak displacement
+    (measured), tol 8e-3. A wrong held force (mid values of the displacements or of the angles
+    off: measured 0.13-0.36 and 1.07e-2) fails it."""
+    from native_model.simulation import Propagation, precompute, steady_state
+    direct = steady_state(precompute(gs.with_strains(model, steady.strains), Propagation.of(model.cfg, S, scheme="paper")))
+    qa, qb = steady.result.response.q, direct.response.q
+    assert np.abs(qa - qb).max() <= 8e-3 * np.abs(qb).max()
