@@ -9,6 +9,8 @@ immutable :class:`~exudyn_model.model.ExudynModel`. The modelling choices are li
 
 from __future__ import annotations
 
+import math
+
 import exudyn as exu
 import exudyn.itemInterface as eii
 import numpy as np
@@ -204,8 +206,8 @@ def build_linkage(cfg: Config, mesh="paper", crank_angle: float = 0.0, locked: b
     _coordinate_fix(mbs, mg, cr[0], 1)
     c0, s0 = np.cos(th0), np.sin(th0)
     # CoordinateConstraint: factor1 * q_m1 - q_m0 - offset = 0, with q_m0 = ground (0)
-    _coordinate_fix(mbs, mg, cr[0], 2, lambda mbs_, t, i, off: np.cos(drive(t)[0]) - c0)
-    _coordinate_fix(mbs, mg, cr[0], 3, lambda mbs_, t, i, off: np.sin(drive(t)[0]) - s0)
+    _coordinate_fix(mbs, mg, cr[0], 2, lambda mbs_, t, i, off: math.cos(drive(t)[0]) - c0)
+    _coordinate_fix(mbs, mg, cr[0], 3, lambda mbs_, t, i, off: math.sin(drive(t)[0]) - s0)
 
     def pos_marker(node):
         return mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=node))

@@ -31,6 +31,7 @@ the ODE2 coordinates are displacements from it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,8 +87,8 @@ class CrankDrive:
             return self.angle0 + w * t, w
         if t >= r:
             return self.angle0 + w * (t - 0.5 * r), w
-        x = np.pi * t / r
-        return self.angle0 + 0.5 * w * (t - r * np.sin(x) / np.pi), 0.5 * w * (1.0 - np.cos(x))
+        x = math.pi * t / r
+        return self.angle0 + 0.5 * w * (t - r * math.sin(x) / math.pi), 0.5 * w * (1.0 - math.cos(x))
 
 
 @dataclass(frozen=True)
