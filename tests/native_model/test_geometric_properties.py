@@ -238,6 +238,7 @@ def test_dynamic_transient_joins_its_cycles(model):
     qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
     run3, run4 = gs.dynamic_transient(qs, 3), gs.dynamic_transient(qs, 4)
     _check_joined(run3, run4, 60, model.cfg.operation.crank_speed)
+    assert run3.propagators is qs.propagators                # the quasi-static steps, built once
     for table in run3.strains:
         assert not table.periodic and table.strains.shape == (3 * STEPS, len(model.mesh.elements))
         np.testing.assert_array_equal(table.angles, qs.angles)
@@ -266,17 +267,20 @@ def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(
 
 
 def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(model, monkeypatch):
-    """The Radau fixed point reports as its iterations the number of periodic solves it made
-    (counted); a transient cycle that needs n passes converges with a cap of n and is reported
-    as not converging with a cap of n - 1."""
+    """The Radau fixed point reports as its iterations the number of periodic solves it made,
+    a transient cycle the number of its passes (both counted); a transient cycle that needs n
+    passes converges with a cap of n and is reported as not converging with a cap of n - 1."""
     calls = []
     real = gs.steady_state
     monkeypatch.setattr(gs, "steady_state", lambda prop: calls.append(1) or real(prop))
     sol = gs.dynamic_steady_cycle(model, STEPS)
     assert sol.iterations == [len(calls)]
     qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    passes = []
+    march = gs.march
+    monkeypatch.setattr(gs, "march", lambda *a, **k: passes.append(1) or march(*a, **k))
     n = gs.dynamic_transient(qs, 1).iterations[0]
-    assert n > 2
+    assert n == len(passes) and n > 2                       # one march of the cycle per pass
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
     assert gs.dynamic_transient(qs, 1).iterations == [n]
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
