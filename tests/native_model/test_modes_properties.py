@@ -306,3 +306,38 @@ def test_rayleigh_quotient_iteration_converges_at_least_quadratically(paper_mode
     assert eta[0] < 0.1 and eta[1] <= 10 * eta[0] ** 2 and eta[2] <= max(10 * eta[1] ** 2, 1e-15), eta
     got = rayleigh_quotient_iteration(s.M, s.C, s.K, *start, max_iter=3, tol=0.0)[0]
     assert np.max(np.abs(got - lam) / np.abs(lam)) <= 1e-10
+
+
+def test_tracking_weighs_the_relative_eigenvalue_distance_against_the_shape():
+    """``tracked_order``: cost = |lambda - lambda_prev| / |lambda_prev| - MAC. A candidate 1 %
+    away with the same shape beats one 0.5 % away with an orthogonal shape; a candidate at a
+    tenth of the frequency with the same shape loses to one at the same frequency with MAC
+    0.5 (the far-apart mode that the MAC alone would pick)."""
+    from native_model.modes import tracked_order
+    e1, e2 = np.eye(2)
+    lam_prev, phi_prev = np.array([-1.0 + 100.0j]), e1[:, None].astype(complex)
+    near_other, far_same = -1.0 + 100.5j, -1.0 + 101.5j
+    assert tracked_order(lam_prev, phi_prev, np.array([near_other, far_same]), np.stack([e2, e1], axis=1))[0] == 1
+    tenth, half = -0.1 + 10.0j, -1.0 + 100.0j
+    shapes = np.stack([e1, (e1 + e2) / np.sqrt(2)], axis=1).astype(complex)
+    assert tracked_order(lam_prev, phi_prev, np.array([tenth, half]), shapes)[0] == 1
+
+
+def test_a_junction_agrees_only_when_eigenvalues_and_shapes_both_agree():
+    """``_agrees`` (the dense check of a chain arriving at an anchor): the same pairs in another
+    order give the permutation; the same shapes with an eigenvalue off by 1e-6 (above
+    JUNCTION_RTOL = 1e-9), or the same eigenvalues with a changed shape, are not the same pairs."""
+    from native_model.modes import _agrees, _unit
+    rng = np.random.default_rng(5)
+    phi = _unit(rng.normal(size=(3, 6)) + 1j * rng.normal(size=(3, 6)))
+    np.testing.assert_allclose(np.linalg.norm(phi, axis=1), 1.0, rtol=0, atol=1e-15)
+    lam = np.array([-1.0 + 100.0j, -2.0 + 300.0j, -3.0 + 700.0j])
+    order = np.array([2, 0, 1])
+    perm = _agrees((lam, phi), lam[order], phi[order])
+    np.testing.assert_array_equal(order[perm], np.arange(3))
+    off = lam[order].copy()
+    off[0] *= 1 + 1e-6
+    assert _agrees((lam, phi), off, phi[order]) is None
+    bent = phi[order].copy()
+    bent[0] = _unit(bent[0] + 0.1 * phi[order][1])
+    assert _agrees((lam, phi), lam[order], bent) is None
