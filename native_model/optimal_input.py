@@ -45,6 +45,10 @@ from native_model.periodic_plant import AffineCycle
 
 #: Voltage unit inside the solvers (V): keeps the decision variables O(1).
 VOLT_SCALE = 1000.0
+#: The peak LP's optimum is not unique (a 1e-12 change of its data moved the optimal input by
+#: up to 1000 V at the same peak, to 7e-10): :func:`min_peak` returns the least-energy input
+#: among those within this fraction of the optimal peak (a strictly convex QP: unique).
+PEAK_TIE_TOL = 1e-7
 
 
 @contextlib.contextmanager
@@ -142,6 +146,9 @@ class OptimalInput:
         ``(S, p)`` predicted steady outputs.
     solution : ConicSolution
         The scaled problem as solved (for the KKT check).
+    tie_break : ConicSolution or None
+        The peak problem's second stage: the least-energy input within
+        :data:`PEAK_TIE_TOL` of the optimal peak (``v``), as solved.
     """
 
     objective: str
@@ -150,6 +157,7 @@ class OptimalInput:
     value: float
     outputs: np.ndarray
     solution: ConicSolution
+    tie_break: ConicSolution | None = None
 
 
 def _bounds(n: int, limit: float | None):
@@ -160,7 +168,8 @@ def _bounds(n: int, limit: float | None):
 
 
 def min_peak(cyc: AffineCycle, limit: float | None) -> OptimalInput:
-    """The periodic input minimising the largest |output| over the steady cycle (LP, HiGHS).
+    """The periodic input minimising the largest |output| over the steady cycle (LP, HiGHS),
+    the least-energy one of the optimal inputs (QP, qpOASES: the LP's optimum is not unique).
 
     Parameters
     ----------
@@ -180,9 +189,12 @@ def min_peak(cyc: AffineCycle, limit: float | None) -> OptimalInput:
     lbv, ubv = _bounds(m, limit)
     sol = solve_conic("highs", np.zeros((m + 1, m + 1)), np.r_[np.zeros(m), 1.0], A,
                       np.r_[-inf, -fs], np.r_[-fs, inf], np.r_[lbv, 0.0], np.r_[ubv, np.inf])
-    v = sol.x[:m].reshape(S // cyc.hold, -1) * VOLT_SCALE
+    t = sol.x[m] * (1.0 + PEAK_TIE_TOL)
+    tie = solve_conic("qpoases", np.eye(m), np.zeros(m), Gs, -t - fs, t - fs, lbv, ubv,
+                      {"nWSR": 50 * (m + S * p)})
+    v = tie.x.reshape(S // cyc.hold, -1) * VOLT_SCALE
     out = cyc.outputs(v)
-    return OptimalInput("peak", limit, v, float(np.max(np.abs(out))), out, sol)
+    return OptimalInput("peak", limit, v, float(np.max(np.abs(out))), out, sol, tie)
 
 
 def min_rms(cyc: AffineCycle, limit: float | None) -> OptimalInput:

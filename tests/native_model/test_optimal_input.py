@@ -77,3 +77,24 @@ def test_bound_is_below_every_feasible_input_and_falls_with_the_limit(plant):
         assert np.max(np.abs(cyc.outputs(v))) >= vals[500.0]
     assert np.max(np.abs(cyc.outputs(min_peak(cyc, 250.0).v))) >= vals[500.0]
     assert np.max(np.abs(min_peak(cyc, 500.0).v)) <= 500.0 * (1 + 1e-12)
+
+
+def test_peak_optimum_is_the_least_energy_one_of_the_optimal_inputs(plant):
+    """The peak LP's optimum need not be unique (on the study's design model a 1e-12 change
+    of the data moved HiGHS' vertex by up to 1000 V at the same peak; the least-energy
+    input by 4 V): min_peak returns the least-energy input within PEAK_TIE_TOL of the
+    optimal peak, a strictly convex QP whose KKT conditions it satisfies, with no more
+    energy than the LP's vertex and the same peak; a point 5 % inside fails the KKT
+    conditions (the check can fail)."""
+    from native_model.optimal_input import PEAK_TIE_TOL, VOLT_SCALE
+
+    cyc = plant[3]
+    a = min_peak(cyc, 500.0)
+    tie = a.tie_break
+    assert max(kkt_residuals(tie).values()) < KKT_TOL
+    lp_peak = a.solution.x[-1] * np.max(np.abs(cyc.free))
+    assert lp_peak <= a.value <= lp_peak * (1 + 2 * PEAK_TIE_TOL)
+    vertex = a.solution.x[:-1] * VOLT_SCALE
+    assert np.sum(a.v ** 2) <= np.sum(vertex ** 2) * (1 + 1e-9)
+    bad = type(tie)(**{**tie.__dict__, "x": 0.95 * tie.x})
+    assert max(kkt_residuals(bad).values()) > 100 * KKT_TOL
