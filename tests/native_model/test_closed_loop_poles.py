@@ -32,3 +32,22 @@ def test_closed_loop_poles_and_uncontrolled_damping_are_those_of_the_full_closed
     assert abs(min_uncontrolled_damping(prop) - dmin) <= 1e-12
     # the controlled modes moved: the reported poles are not the open-loop ones
     assert np.max(np.abs(poles - prop.plant.modes.lam)) > 1e-3 * np.max(np.abs(poles))
+
+
+def test_modal_closed_loop_maps_have_the_closed_loop_poles_and_project_onto_the_modes(paper_cfg):
+    """The paper's modal path, closed by its controller: each subinterval's closed-loop map is
+    ``exp((Lambda + Pi F) dt)``, so its eigenvalues are ``exp(p dt)`` of the closed-loop poles
+    (the controller's placed poles and the other modes' open-loop ones; measured 8e-15
+    relative, tol 1e-10); and a physical start state equal to a retained mode's shape at
+    angle 0 projects onto that mode alone (bi-orthogonality; measured 4.5e-12, tol 1e-9)."""
+    prop = precompute(build_model(paper_cfg), Propagation.of(paper_cfg, S, control=True, path="modal"))
+    poles = closed_loop_poles(prop)
+    for k in range(S):
+        mu, want = np.linalg.eigvals(prop.Phi_cl[k]), np.exp(poles[k] * prop.dt)
+        _, c = linear_sum_assignment(np.abs(want[:, None] - mu[None, :]))
+        assert np.max(np.abs(mu[c] - want) / np.abs(want)) <= 1e-10, k
+    plant = prop.plant
+    n = plant.Phi.shape[-1]
+    for r in (0, 3, n - 1):
+        y = plant.initial_state(plant.modes.X[0][:, r])
+        np.testing.assert_allclose(y, np.eye(n)[r], rtol=0, atol=1e-9)
