@@ -92,6 +92,21 @@ def test_control_study_quick_end_to_end(tmp_path):
     assert "mpc" in res["goal_met_by"]["native"]
 
 
+def _affine_cycle_starts(rng, lam, n, outputs):
+    """n cycle starts x_{k+1} = M x_k + c of an affine cycle map with eigenvalues `lam` (its first
+    two a complex pair, the rest real) in a random basis, seen through `outputs` random rows."""
+    k = lam.size
+    blocks = np.diag(lam.real)
+    blocks[0, 1], blocks[1, 0] = lam[0].imag, -lam[0].imag
+    V = rng.standard_normal((k, k))
+    M = V @ blocks @ np.linalg.inv(V)
+    c = rng.standard_normal(k)
+    x = [rng.standard_normal(k)]
+    for _ in range(n - 1):
+        x.append(M @ x[-1] + c)
+    return np.array(x) @ rng.standard_normal((outputs, k)).T
+
+
 def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map():
     """Iterates of ``x -> M x + c`` from an arbitrary start, seen through a linear map onto
     more coordinates than there are modes (the Exudyn loop exposes 60+ coordinates): the DMD of the cycle-to-cycle differences returns the
@@ -100,18 +115,8 @@ def test_transient_floquet_finds_the_slowest_multipliers_of_an_affine_cycle_map(
     (the check can fail)."""
     from crosscheck.control_study import TRANSIENT_SKIP, transient_floquet
 
-    rng = np.random.default_rng(1)
     lam = np.array([0.35 + 0.1j, 0.35 - 0.1j, -0.2, 0.08, 0.02, 0.005])
-    blocks = np.diag(lam.real)
-    blocks[0, 1], blocks[1, 0] = lam[0].imag, -lam[0].imag
-    V = rng.standard_normal((6, 6))
-    M = V @ blocks @ np.linalg.inv(V)
-    c = rng.standard_normal(6)
-    x = [rng.standard_normal(6)]
-    for _ in range(9):
-        x.append(M @ x[-1] + c)
-    P = rng.standard_normal((10, 6))
-    seen = np.array(x) @ P.T
+    seen = _affine_cycle_starts(np.random.default_rng(1), lam, 10, 10)
     mu = transient_floquet(seen, skip=0)
     assert np.abs(mu[0]) == pytest.approx(abs(lam[0]), rel=1e-6)
     assert np.sort_complex(mu[:3]) == pytest.approx(np.sort_complex(lam[:3]), abs=1e-6)
@@ -134,15 +139,7 @@ def test_transient_floquet_leaves_out_the_solver_floor(monkeypatch):
 
     rng = np.random.default_rng(2)
     lam = np.array([0.3 + 0.1j, 0.3 - 0.1j, 0.1, 0.02])
-    blocks = np.diag(lam.real)
-    blocks[0, 1], blocks[1, 0] = lam[0].imag, -lam[0].imag
-    V = rng.standard_normal((4, 4))
-    M = V @ blocks @ np.linalg.inv(V)
-    c = rng.standard_normal(4)
-    x = [rng.standard_normal(4)]
-    for _ in range(19):
-        x.append(M @ x[-1] + c)
-    seen = np.array(x) @ rng.standard_normal((12, 4)).T
+    seen = _affine_cycle_starts(rng, lam, 20, 12)
     seen = seen + 1e-6 * np.max(np.abs(seen)) * rng.standard_normal(seen.shape)
     assert np.abs(cs.transient_floquet(seen)[0]) == pytest.approx(abs(lam[0]), abs=3e-3)
     monkeypatch.setattr(cs, "TRANSIENT_FLOOR_FACTOR", 0.0)

@@ -48,6 +48,16 @@ def _state(r):
     return np.concatenate([r.dq, r.q], axis=1)
 
 
+def _assert_cap_is_the_iterations_allowed(monkeypatch, solve, n):
+    """`solve` converges in n fixed-point iterations with a cap of n and is reported as not
+    converging (NumericalError) with a cap of n - 1."""
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
+    assert solve().iterations == [n]
+    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
+    with pytest.raises(NumericalError, match="fixed-point iterations"):
+        solve()
+
+
 def test_dynamic_steady_cycle_is_periodic_and_tabulates_its_own_strains(model, steady):
     """The steady cycle starts from ``y0`` and returns to it (the periodic solve with the last
     iteration's monodromy matrix: measured 4e-15 of the peak state, tol 1e-12); its strain
@@ -85,11 +95,7 @@ def test_the_iteration_cap_is_the_number_of_iterations_allowed(model, steady, mo
     converging (NumericalError) with a cap of n - 1."""
     n = steady.iterations[0]
     assert 2 < n < gs.FIXED_POINT_MAX
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
-    assert gs.dynamic_steady_state(model, S).iterations == [n]
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
-    with pytest.raises(NumericalError, match="fixed-point iterations"):
-        gs.dynamic_steady_state(model, S)
+    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_state(model, S), n)
 
 
 def test_an_unstable_quasi_static_loop_is_reported(model, monkeypatch):
@@ -259,11 +265,7 @@ def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(
     np.testing.assert_array_equal(sol.strains.strains, gs.element_strains(gs._base(model), stage_q, sol.strains.angles))
     n = sol.iterations[0]
     assert len(sol.change) == 1 and sol.change[0] < gs.FIXED_POINT_TOL and 2 < n
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
-    assert gs.dynamic_steady_cycle(model, STEPS).iterations == [n]
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
-    with pytest.raises(NumericalError, match="fixed-point iterations"):
-        gs.dynamic_steady_cycle(model, STEPS)
+    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_cycle(model, STEPS), n)
 
 
 def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(model, monkeypatch):
