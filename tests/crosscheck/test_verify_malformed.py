@@ -39,8 +39,14 @@ def test_a_corrupt_archive_without_a_hash_is_malformed(reference, tmp_path, caps
     path.write_text(json.dumps(meta))
     npz = path.with_suffix(".npz")
     data = bytearray(npz.read_bytes())
-    for i in range(200, len(data) - 2000, 97):  # inside the compressed members, not the directory
-        data[i] ^= 0xFF
+    with zipfile.ZipFile(npz) as z:   # inside the compressed members, not the headers or the directory
+        for info in z.infolist():
+            local = info.header_offset
+            name_len = int.from_bytes(data[local + 26:local + 28], "little")
+            extra_len = int.from_bytes(data[local + 28:local + 30], "little")
+            start = local + 30 + name_len + extra_len   # the local header's fixed 30 bytes, name, extra
+            for i in range(start, start + info.compress_size, 97):
+                data[i] ^= 0xFF
     npz.write_bytes(bytes(data))
     assert_malformed(capsys, path, "field arrays_file", "not a readable npz archive")
 
