@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgbtrs as _dgbtrs
+from scipy.linalg.lapack import dgetrf as _dgetrf
+from scipy.linalg.lapack import dgetrs as _dgetrs
 
 # scipy's compiled CSR kernel (what ``csr_matrix @ vector`` runs), called on the steps' shared
 # pattern without building a matrix object per step (the object's checks cost 5-30 us a call)
@@ -68,7 +70,8 @@ class StepMaps:
     ``stage`` (S, 2, 2N, 2N), ``stage_g`` (S, 2, 2N), ``stage_G`` (S, 2, 2N, n_a): the same for
     the states at the first two stages (dense output). ``U`` (S, 3, 2N, 3, n_a): the stage
     states' maps of the inputs ``u_j`` at each stage j alone (``G = U.sum(axis=3)`` at the last
-    stage), for :func:`closed_loop_maps`; None where not formed.
+    stage), for :func:`closed_loop_maps`; ``maps`` (S, 3, 2N, 2N + 1 + 3 n_a) the stage states'
+    maps of ``{x, 1, u_1, u_2, u_3}`` that the others are views of; None where not formed.
     """
 
     Phi: np.ndarray
@@ -78,6 +81,7 @@ class StepMaps:
     stage_g: np.ndarray
     stage_G: np.ndarray | None
     U: np.ndarray | None = None
+    maps: np.ndarray | None = None
 
 
 #: Steps per batch of :func:`radau_maps` (keeps the temporaries small: fewer page faults).
@@ -104,32 +108,45 @@ def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
         k = slice(s0, min(S, s0 + MAPS_CHUNK))
         _stage_maps(M[k], C[k], K[k], F[k], B[k], h, maps[k])
     U = maps[..., n2 + 1:].reshape(S, 3, n2, 3, na)
-    G = U.sum(axis=3)                                  # v held: the same input at every stage
+    G = U[..., 0, :] + U[..., 1, :] + U[..., 2, :]     # v held: the same input at every stage
     return StepMaps(maps[:, 2, :, :n2], maps[:, 2, :, n2], G[:, 2],
-                    maps[:, :2, :, :n2], maps[:, :2, :, n2], G[:, :2], U)
+                    maps[:, :2, :, :n2], maps[:, :2, :, n2], G[:, :2], U, maps)
 
 
 def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
-    """The stage-state maps of :func:`radau_maps` for a batch of steps, into `out` (S, 3, 2N, ncol)."""
+    """The stage-state maps of :func:`radau_maps` for a batch of steps, into `out` (S, 3, 2N, ncol).
+
+    Each step's stage system ``J a = R`` (3N unknowns, ``ncol`` right-hand sides) is solved by
+    LAPACK directly on the arrays as laid out here, both stored transposed (``Jt = J^T``,
+    ``Rt = R^T``, C order: ``J`` and ``R`` in Fortran order), so that nothing is copied into
+    Fortran order: ``dgetrf`` (partial pivoting by rows of ``J``, as a solve of ``J`` would)
+    and ``dgetrs`` in place.
+    """
     S, _, N, _ = M.shape
     na = B.shape[-1]
+    n3 = 3 * N
     ncol = 2 * N + 1 + 3 * na
-    J = np.empty((S, 3, N, 3, N))
-    for i in range(3):
-        for j in range(3):
-            J[:, i, :, j, :] = h * RADAU_A[i, j] * C[:, i] + h * h * _A2[i, j] * K[:, i]
-        J[:, i, :, i, :] += M[:, i]
-    rhs = np.zeros((S, 3, N, ncol))
-    np.negative(C, out=rhs[..., :N])
-    rhs[..., :N] -= h * RADAU_C[None, :, None, None] * K
-    np.negative(K, out=rhs[..., N:2 * N])
-    rhs[..., 2 * N] = F
+    W = np.stack([np.eye(3), h * RADAU_A, h * h * _A2], axis=-1)   # J_ij = sum_t W_ijt {M, C, K}_i
+    Jt = np.ascontiguousarray((W @ np.stack([M, C, K], axis=2).reshape(S, 3, 3, N * N))
+                              .reshape(S, 3, 3, N, N).transpose(0, 2, 4, 1, 3))   # Jt[s, j, b, i, a]
+    Rt = np.zeros((S, ncol, 3, N))                     # Rt[s, col, i, a] = R[s, (i, a), col]
+    Rt[:, :N] = -(C + h * RADAU_C[None, :, None, None] * K).transpose(0, 3, 1, 2)
+    Rt[:, N:2 * N] = -K.transpose(0, 3, 1, 2)
+    Rt[:, 2 * N] = F
     for i in range(3):                                 # the input of each stage alone
-        rhs[:, i, :, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na] = B[:, i]
-    X = np.linalg.solve(J.reshape(S, 3 * N, 3 * N), rhs.reshape(S, 3 * N, ncol)).reshape(S, 3, N * ncol)
-    # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] u.  Stage i state (P_i, Q_i) = E_i x + ...
-    out[:, :, :N] = (h * RADAU_A @ X).reshape(S, 3, N, ncol)
-    out[:, :, N:] = (h * h * _A2 @ X).reshape(S, 3, N, ncol)
+        Rt[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = B[:, i].transpose(0, 2, 1)
+    Jf, Rf = Jt.reshape(S, n3, n3), Rt.reshape(S, ncol, n3)
+    for s in range(S):
+        lu, piv, info = _dgetrf(Jf[s].T, overwrite_a=1)
+        if info == 0:
+            x, info = _dgetrs(lu, piv, Rf[s].T, overwrite_b=1)
+            if not np.shares_memory(x, Rf):
+                Rf[s] = x.T
+        if info != 0:
+            raise NumericalError(f"Radau stage matrix singular at step {s} of a batch")
+    # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] u (X^T in Rt).  Stage i state (P_i, Q_i) = E_i x + ...
+    out[:, :, :N] = (h * RADAU_A @ Rt).transpose(0, 2, 3, 1)
+    out[:, :, N:] = (h * h * _A2 @ Rt).transpose(0, 2, 3, 1)
     i = np.arange(N)
     out[:, :, i, i] += 1.0
     out[:, :, N + i, N + i] += 1.0
@@ -149,19 +166,17 @@ def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray, stages: bool 
     Parameters
     ----------
     op : StepMaps
-        Open-loop maps with ``U``.
+        Open-loop maps with ``U`` and ``maps``.
     Fy : ndarray, shape (S, n_a, 2N)
     v2 : ndarray, shape (S, n_a)
     """
     S, _, n, _, na = op.U.shape
-    U = op.U.reshape(S, 3, n, 3 * na)
-    T = np.eye(3 * na) - (Fy[:, None] @ U).reshape(S, 3 * na, 3 * na)
-    FE = np.empty((S, 3, na, n + 1))
-    FE[:, :2, :, :n] = Fy[:, None] @ op.stage
-    FE[:, 2, :, :n] = Fy @ op.Phi
-    FE[:, :2, :, n] = (Fy[:, None] @ op.stage_g[..., None])[..., 0] + v2[:, None]
-    FE[:, 2, :, n] = (Fy @ op.g[..., None])[..., 0] + v2
+    FX = Fy[:, None] @ op.maps                       # (S, 3, n_a, 2N + 1 + 3 n_a): Fy times each stage's maps
+    T = np.eye(3 * na) - FX[..., n + 1:].reshape(S, 3 * na, 3 * na)
+    FE = FX[..., :n + 1]
+    FE[..., n] += v2[:, None]
     u = np.linalg.solve(T, FE.reshape(S, 3 * na, n + 1))          # (S, 3 n_a, 2N + 1)
+    U = op.maps[..., n + 1:]                                       # (S, 3, 2N, 3 n_a)
     Phi = op.Phi + U[:, 2] @ u[..., :n]
     g = op.g + (U[:, 2] @ u[..., n:])[..., 0]
     if not stages:

@@ -314,7 +314,8 @@ class _Maps(_MapCycle):
     (leading axis S): ``Phi`` (S, n, n), ``gQ`` (S, n), ``GD`` (S, n, n_a). ``out_q``
     (S+1, N, n) maps y at each boundary to q, ``out_dq`` likewise to q'. ``Ssys`` (S, 2N, 2N)
     and ``Ainv_D`` (S, 2N, n_a): the physical first-order system frozen at each control
-    subinterval's mid-angle; ``modes``: its complex modes where they were computed."""
+    subinterval's mid-angle (None for the Radau open loop, which does not use it);
+    ``modes``: its complex modes where they were computed."""
 
     subintervals: int
     dt: float
@@ -323,8 +324,8 @@ class _Maps(_MapCycle):
     GD: np.ndarray
     out_q: np.ndarray
     out_dq: np.ndarray
-    Ssys: np.ndarray
-    Ainv_D: np.ndarray
+    Ssys: np.ndarray | None
+    Ainv_D: np.ndarray | None
     modes: ComplexModes | None = None
 
     @property
@@ -650,11 +651,14 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
     if (st.path == "full" and st.scheme == "radau" and not designed and not st.explicit_maps
             and st.damping != "modal"):
         return _factored_propagators(model, st)
-    sys_mid = assemble(model, subinterval_midpoints(st.subintervals), st.crank_speed, damping=st.damping,
-                       ratio=st.damping_ratio)
+    if st.path == "full" and st.scheme == "radau" and law is None:
+        # the Radau open loop needs neither the frozen midpoint systems nor their modes
+        return _radau_propagators(model, st, None, None, None, None, None, None)
+    cm, ctrl = design if design is not None else (None, None)
+    sys_mid = cm.system if cm is not None else assemble(   # an earlier call's midpoint systems
+        model, subinterval_midpoints(st.subintervals), st.crank_speed, damping=st.damping, ratio=st.damping_ratio)
     # complex modes only where they are used (modal path, controller): the uncontrolled full
     # path needs no eigen-decomposition
-    cm, ctrl = design if design is not None else (None, None)
     if designed and ctrl is None:
         cm, ctrl = design_at(sys_mid, law, st.retained)
     elif cm is None and st.path == "modal":

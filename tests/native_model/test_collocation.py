@@ -202,6 +202,47 @@ def _paper_stage_system(model, n_steps, w):
             + [st.P.reshape(shp + (N,)), -st.D_a.reshape(shp + (N, -1))], h)
 
 
+def _stage_solve_reference(M, C, K, F, B, h, x, v, transpose=False):
+    """One Radau step by the stage equations of the module docstring, each step's 3N system
+    built block by block and solved by ``np.linalg.solve`` (``transpose``: the blocks of the
+    transposed stage matrix, the deliberate defect)."""
+    from native_model.collocation import RADAU_A
+    N = M.shape[-1]
+    A2 = RADAU_A @ RADAU_A
+    out = []
+    for k in range(M.shape[0]):
+        J = np.block([[(i == j) * M[k, i] + h * RADAU_A[i, j] * C[k, i] + h * h * A2[i, j] * K[k, i]
+                       for j in range(3)] for i in range(3)])
+        p, q = x[:N], x[N:]
+        r = np.concatenate([F[k, i] + B[k, i] @ v - C[k, i] @ p - K[k, i] @ (q + h * RADAU_C[i] * p)
+                            for i in range(3)])
+        a = np.linalg.solve(J.T if transpose else J, r).reshape(3, N)
+        out.append(np.concatenate([p + h * RADAU_A[2] @ a, q + h * p + h * h * A2[2] @ a]))
+    return np.array(out)
+
+
+def test_radau_maps_solve_the_stage_equations(paper_cfg):
+    """The step maps (stage systems solved by LAPACK in place, stored transposed) give the
+    step of the stage equations solved directly: to 1e-10 of the state (round-off of the
+    stiff stage systems; measured 6e-12). The check fails the transposed stage matrix (off
+    by 400 times the state). A singular stage matrix is reported."""
+    from native_model.errors import NumericalError
+    model = build_model(paper_cfg)
+    (M, C, K, F, B), h = _paper_stage_system(model, 24, paper_cfg.operation.crank_speed)
+    rng = np.random.default_rng(7)
+    N = model.n_dof
+    x = rng.normal(size=2 * N) * np.concatenate([np.full(N, 1e-2), np.full(N, 1e-4)])
+    v = rng.normal(size=B.shape[-1]) * 50.0
+    op = radau_maps(M, C, K, F, B, h)
+    got = op.Phi @ x + op.g + op.G @ v
+    want = _stage_solve_reference(M, C, K, F, B, h, x, v)
+    assert np.abs(got - want).max() <= 1e-10 * np.abs(want).max()
+    wrong = _stage_solve_reference(M, C, K, F, B, h, x, v, transpose=True)
+    assert np.abs(wrong - want).max() > 1e-2 * np.abs(want).max()
+    with pytest.raises(NumericalError, match="singular"):
+        radau_maps(0 * M, 0 * C, 0 * K, F, B, h)
+
+
 def test_closed_loop_maps_equal_the_collocation_of_the_closed_loop(paper_cfg):
     """The held-gain closed loop from the open loop's stage-input maps (Woodbury, a 3 n_a system
     per step) equals the collocation of the closed-loop system itself (``C - B F_p``,
