@@ -232,6 +232,11 @@ def _block_entries(rows: np.ndarray, cols: np.ndarray, N: int, blocks: list):
     return R, Cc
 
 
+#: Steps per batch of :meth:`FactoredSteps.build` (values, band storage and factors of a batch
+#: while they are in cache).
+FACTOR_CHUNK = 8
+
+
 @dataclass(frozen=True)
 class FactoredSteps:
     """Radau IIA steps of one cycle kept as banded LU factors (no dense step maps).
@@ -240,7 +245,11 @@ class FactoredSteps:
     (reverse Cuthill-McKee on the mesh pattern, the three stages of a DOF together), so each
     stage matrix ``J_k`` is banded with half-bandwidth ``3 b + 2`` (``b`` the mesh pattern's)
     and a step costs one banded solve of size 3N: cost linear in N. The open loop with an
-    input held over each step (a closed loop uses :func:`radau_maps`).
+    input held over each step, or closed by a :class:`StateFeedback` (Woodbury form).
+
+    A step is four compiled calls: ``r = F_k - L_k x`` (CSR kernel), ``a = J_k^-1 r`` (LAPACK
+    ``gbtrs``), and the stage states ``(P_i, Q_i) = T x + W a`` (one CSR kernel on ``{x, a}``,
+    the stage relations of the module docstring as a constant sparse matrix).
 
     Attributes
     ----------
@@ -255,12 +264,15 @@ class FactoredSteps:
         CSR pattern of the matrices ``L_k`` (3N, 2N) of the module docstring, rows in the
         banded order (as ``F``, ``B``), the same for all steps.
     L_data : ndarray, shape (S, nnz)
-        Their values per step.
+        Their values per step, negated (``-L_k``: the kernel accumulates ``r += (-L_k) x``).
     F : ndarray, shape (S, 3N)
     B : ndarray, shape (S, 3N, n_a)
     unorder : ndarray
         ``a = a_banded[unorder]`` back to the stage-major order: the stage-i state is
         ``P_i = p + h sum_j A_ij a_j``, ``Q_i = q + h c_i p + h^2 sum_j (A^2)_ij a_j``.
+    stage_map : tuple
+        ``(indptr, indices, data)`` of that relation, the CSR matrix (3 x 2N, 2N + 3N) taking
+        ``{x, a_banded}`` to the three stage states ``{P_i, Q_i}`` (stage-major rows).
     """
 
     h: float
@@ -273,50 +285,64 @@ class FactoredSteps:
     F: np.ndarray
     B: np.ndarray
     unorder: np.ndarray
+    stage_map: tuple
 
     @classmethod
-    def build(cls, rows, cols, M, C, K, F, B, h: float) -> FactoredSteps:
-        """From pattern values ``M, C, K`` (S, 3, nnz) on the N x N pattern ``(rows, cols)``,
-        loads ``F`` (S, 3, N) and input matrices ``B`` (S, 3, N, n_a)."""
+    def build(cls, matrix, M, C, K, F, B, h: float) -> FactoredSteps:
+        """From the coefficients ``M, C, K`` (S, 3, n_terms) of the stage matrices on the
+        :class:`~native_model.lincomb.Lincomb` `matrix` (N x N pattern), loads ``F`` (S, 3, N)
+        and input matrices ``B`` (S, 3, N, n_a).
+
+        The nine blocks of every ``J_k`` and the six of every ``L_k`` are linear in the stage
+        matrices, so their coefficients are combined first and all their pattern values come
+        from one product with the lincomb's basis, written straight into the band storage,
+        which LAPACK factorises in place."""
         import scipy.sparse
         from scipy.linalg.lapack import dgbtrf
         from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-        S, _, nnz = M.shape
+        S, _, nt = M.shape
         N = F.shape[2]
         n = 3 * N
+        rows = np.repeat(np.arange(N), np.diff(matrix.indptr))
+        cols = np.asarray(matrix.indices)
+        nnz = cols.shape[0]
         pat = scipy.sparse.csr_matrix((np.ones(nnz), (rows, cols)), shape=(N, N))
         rank = np.empty(N, int)
         rank[reverse_cuthill_mckee(pat, symmetric_mode=True)] = np.arange(N)
         new = (3 * rank[None, :] + np.arange(3)[:, None]).ravel()      # stage-major -> banded
         order = np.argsort(new)
         kl = int(3 * np.max(np.abs(rank[rows] - rank[cols])) + 2)
-        jb = [(i, j) for i in range(3) for j in range(3)]
-        R, Cc = _block_entries(rows, cols, N, jb)
+        # coefficients of the blocks J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i and
+        # -L_i0 = -(C_i + h c_i K_i), -L_i1 = -K_i, on the lincomb's terms
+        co = np.empty((S, 3, 5, nt))
+        co[:, :, :3] = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
+        co[:, np.arange(3), np.arange(3)] += M
+        np.negative(C + h * RADAU_C[None, :, None] * K, out=co[:, :, 3])
+        np.negative(K, out=co[:, :, 4])
+        # band storage of each step, column-major (3 kl + 1, n) (LAPACK's, ku = kl for the fill)
+        R, Cc = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(3)])
         R, Cc = new[R], new[Cc]
-        flat = (2 * kl + R - Cc) * n + Cc                 # LAPACK band storage, ku = kl
-        Jv = np.empty((S, 9, nnz))
-        for b, (i, j) in enumerate(jb):
-            Jv[:, b] = h * RADAU_A[i, j] * C[:, i] + h * h * _A2[i, j] * K[:, i] + (i == j) * M[:, i]
-        ab = np.zeros((S, (3 * kl + 1) * n))
-        ab[:, flat] = Jv.reshape(S, -1)
-        lb = [(i, j) for i in range(3) for j in range(2)]
-        LR, LC = _block_entries(rows, cols, N, lb)
+        band = (Cc * (3 * kl + 1) + 2 * kl + R - Cc).reshape(3, 3, nnz)
+        LR, LC = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(2)])
         LR = new[LR]                                      # rows in the banded order
         lorder = np.lexsort((LC, LR))
-        Lv = np.empty((S, 6, nnz))
-        for b, (i, j) in enumerate(lb):
-            Lv[:, b] = C[:, i] + h * RADAU_C[i] * K[:, i] if j == 0 else K[:, i]
         lptr = np.concatenate([[0], np.cumsum(np.bincount(LR, minlength=n))]).astype(np.int32)
+        ab = np.zeros((S, n, 3 * kl + 1))
+        L = np.empty((S, 6 * nnz))
         factors = []
-        for k in range(S):
-            lu, piv, info = dgbtrf(ab[k].reshape(3 * kl + 1, n), kl, kl)
-            if info != 0:
-                raise NumericalError(f"Radau stage matrix singular at step {k}")
-            factors.append((lu, piv))
-        return cls(h, kl, order, tuple(factors), lptr, LC[lorder].astype(np.int32),
-                   np.ascontiguousarray(Lv.reshape(S, -1)[:, lorder]), F.reshape(S, -1)[:, order],
-                   B.reshape(S, n, -1)[:, order], new)
+        for s0 in range(0, S, FACTOR_CHUNK):              # a few steps at a time: values stay in cache
+            k = slice(s0, min(S, s0 + FACTOR_CHUNK))
+            vals = (matrix.basis @ co[k].reshape(-1, nt).T).T.reshape(-1, 3, 5, nnz)
+            ab[k].reshape(vals.shape[0], -1)[:, band] = vals[:, :, :3]
+            L[k] = vals[:, :, 3:].reshape(vals.shape[0], -1)[:, lorder]
+            for j in range(k.start, k.stop):
+                lu, piv, info = dgbtrf(ab[j].T, kl, kl, overwrite_ab=1)
+                if info != 0:
+                    raise NumericalError(f"Radau stage matrix singular at step {j}")
+                factors.append((lu, piv))
+        return cls(h, kl, order, tuple(factors), lptr, LC[lorder].astype(np.int32), L,
+                   F.reshape(S, -1)[:, order], B.reshape(S, n, -1)[:, order], new, _stage_map(N, h, new))
 
     def feedback(self, Fx: np.ndarray, v2: np.ndarray) -> StateFeedback:
         """The Woodbury terms of the state feedback ``v = Fx[k] x(t) + v2[k]`` over step k
@@ -356,29 +382,51 @@ class FactoredSteps:
         `v` is an input held over the step; `feedback` closes the loop over the step instead
         (``v(t) = Fx[k] x(t) + v2[k]`` at every stage); `load` (3N, stage-major) is an extra
         force at the three stages."""
-        N = x.shape[0] // 2
-        r = np.zeros(3 * N)
-        _csr_matvec(3 * N, 2 * N, self.L_indptr, self.L_indices, self.L_data[k], x, r)   # r = L_k x
-        np.negative(r, out=r)
-        if not homogeneous:
-            r += self.F[k]
+        n2 = x.shape[0]
+        r = np.zeros(self.F.shape[1]) if homogeneous else self.F[k].copy()
         if load is not None:
             r += load[self.order]
         if v is not None:
             r += self.B[k] @ v
+        _csr_matvec(r.shape[0], n2, self.L_indptr, self.L_indices, self.L_data[k], x, r)   # r -= L_k x
         if feedback is not None:
             u = feedback.E[k] @ x
             if not homogeneous:
                 u += feedback.v2[k]
             r += feedback.U[k] @ u
         lu, piv = self.factors[k]
-        a, _ = _dgbtrs(lu, self.kl, self.kl, r, piv)
+        a, _ = _dgbtrs(lu, self.kl, self.kl, r, piv, overwrite_b=1)
         if feedback is not None:
             a += feedback.ZC[k] @ (feedback.G[k] @ a)
-        a = a[self.unorder].reshape(3, N)
-        p, q = x[:N], x[N:]
-        i = slice(None) if stages else slice(2, 3)
-        P = p + self.h * (RADAU_A[i] @ a)
-        Q = (q + self.h * RADAU_C[i, None] * p) + (self.h * self.h) * (_A2[i] @ a)
-        out = np.concatenate([P, Q], axis=1)              # (stages, 2N)
-        return out[-1], (out[:2] if stages else None)
+        ptr, idx, val = self.stage_map
+        z = np.concatenate((x, a))
+        if not stages:                                    # the last stage's rows only
+            out = np.zeros(n2)
+            _csr_matvec(n2, z.shape[0], ptr[2 * n2:], idx, val, z, out)
+            return out, None
+        out = np.zeros(3 * n2)
+        _csr_matvec(3 * n2, z.shape[0], ptr, idx, val, z, out)
+        out = out.reshape(3, n2)
+        return out[2], out[:2]
+
+
+def _stage_map(N: int, h: float, new: np.ndarray) -> tuple:
+    """CSR ``(indptr, indices, data)`` of the map ``{x, a_banded} -> {P_i, Q_i}`` (i = 1..3) of
+    :class:`FactoredSteps` (``a_j[d] = a_banded[new[j N + d]]``)."""
+    import scipy.sparse
+
+    d = np.arange(N)
+    r, c, v = [], [], []
+    for i in range(3):
+        P, Q = 2 * N * i + d, 2 * N * i + N + d
+        r += [P, Q, Q]
+        c += [d, N + d, d]
+        v += [np.ones(N), np.ones(N), np.full(N, h * RADAU_C[i])]
+        for j in range(3):
+            a = 2 * N + new[j * N + d]
+            r += [P, Q]
+            c += [a, a]
+            v += [np.full(N, h * RADAU_A[i, j]), np.full(N, h * h * _A2[i, j])]
+    m = scipy.sparse.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(6 * N, 5 * N))
+    m.sort_indices()
+    return m.indptr.astype(np.int32), m.indices.astype(np.int32), m.data

@@ -762,11 +762,10 @@ def _factored_cycle(model: LinkageModel, n_steps: int, settings: Propagation) ->
             if settings.damping == "stiffness" else 0.0)
     ang = (w * (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h).ravel()
     co = st.coefficients(st.motion(model.fourbar, ang, w), beta)
-    M, C, K = (st.matrix.values(co[k]).reshape(n_steps, 3, -1) for k in ("M", "C", "K"))
-    rows = np.repeat(np.arange(N), np.diff(st.matrix.indptr))
+    M, C, K = (co[k].reshape(n_steps, 3, -1) for k in ("M", "C", "K"))
     F = st.load.dense(co["P"])[..., 0].reshape(n_steps, 3, N)
     B = -st.actuator.dense(co["D_a"]).reshape(n_steps, 3, N, -1)
-    steps = FactoredSteps.build(rows, st.matrix.indices, M, C, K, F, B, h)
+    steps = FactoredSteps.build(st.matrix, M, C, K, F, B, h)
     k, wts = _sampling(n_steps, settings.resolution_deg)
     return FactoredOpenLoop(subintervals=n_steps, dt=h, steps=steps, n_dof=N, n_inputs=B.shape[-1],
                             sample_step=k, sample_weights=wts)
@@ -928,9 +927,9 @@ SHOOTING_RTOL = 1e-10
 SHOOTING_MAX_DIM = 200
 
 
-#: Convergence of the dominant Ritz value (largest Floquet multiplier modulus), relative
-#: change between two Krylov dimensions; the Arnoldi process goes on past the GMRES solve
-#: until it holds twice in a row.
+#: Convergence of the dominant Ritz pair (largest Floquet multiplier modulus): its Arnoldi
+#: residual ``|h_{m+1,m} s_m|`` relative to the modulus (ARPACK's test). The Arnoldi process
+#: goes on past the GMRES solve until it holds.
 RITZ_RTOL = 1e-10
 
 
@@ -942,8 +941,9 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     ``Phi`` and ``I - Phi`` coincide, one Arnoldi process gives both the periodic state (GMRES:
     ``(I - Phi) V_m = V_{m+1} (I - H_m)``) and the dominant Floquet multipliers (the Ritz
     values, eigenvalues of the square ``H_m``). It stops when the GMRES residual is below
-    `rtol` and the largest Ritz modulus has settled (:data:`RITZ_RTOL`), or the space is
-    invariant.
+    `rtol` and the Ritz pair of the largest modulus has converged: with ``H_m s = theta s``,
+    ``|s| = 1``, ``Phi V_m s - theta V_m s = h_{m+1,m} s_m v_{m+1}``, so its residual
+    ``|h_{m+1,m} s_m|`` is below :data:`RITZ_RTOL` ``|theta|``; or when the space is invariant.
 
     Returns
     -------
@@ -966,7 +966,7 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     V = np.zeros((m + 1, n))
     H = np.zeros((m + 1, m))
     V[0] = yp / beta
-    res, settled, top = 1.0, 0, None
+    res = 1.0
     for j in range(m):
         w = apply_Phi(V[j])
         for _ in range(2):                      # modified Gram-Schmidt, twice (re-orthogonalised)
@@ -980,11 +980,10 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
         rhs[0] = beta
         y, *_ = np.linalg.lstsq(G, rhs, rcond=None)
         res = np.linalg.norm(rhs - G @ y) / beta
-        ritz = np.linalg.eigvals(H[:j + 1, :j + 1])
-        new_top = np.max(np.abs(ritz))
-        settled = settled + 1 if top is not None and abs(new_top - top) <= RITZ_RTOL * new_top else 0
-        top = new_top
-        if (res <= rtol and settled >= 2) or H[j + 1, j] <= 1e-14 * beta:
+        ritz, s = np.linalg.eig(H[:j + 1, :j + 1])
+        top = np.argmax(np.abs(ritz))
+        converged = H[j + 1, j] * abs(s[j, top]) <= RITZ_RTOL * abs(ritz[top])      # |s| = 1 (eig)
+        if (res <= rtol and converged) or H[j + 1, j] <= 1e-14 * beta:
             return V[:j + 1].T @ y, ritz, j + 1
         V[j + 1] = w / H[j + 1, j]
     if res <= rtol:
