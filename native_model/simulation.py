@@ -858,14 +858,14 @@ def march(prop: Propagator, cycles: int, limit: float | None = None,
     step = prop.stepper(limit, loads)
     stage_q = np.empty((cycles * S, 3, N)) if stages else None
     per = prop.samples_per_cycle
-    if dense:  # samples of each step: first sample index within the cycle, count
-        first = np.searchsorted(prop.sample_step, np.arange(S))
-        count = np.searchsorted(prop.sample_step, np.arange(S), side="right") - first
     total = cycles * per
     qs, dqs = np.empty((total + 1, N)), np.empty((total + 1, N))
     vs = np.zeros((total + 1, na))
     sat = np.zeros(total + 1, bool)
     controlled = prop.controlled
+    if dense:  # each step's start, two inner stages and end (the nodes of its dense output)
+        nodes = np.empty((S, 4, prop.n_states), dtype=y.dtype)
+        held_k, v_k = np.zeros(S, bool), np.zeros((S, na))
     for c in range(cycles):
         for k in range(S):
             i = c * S + k
@@ -874,19 +874,24 @@ def march(prop: Propagator, cycles: int, limit: float | None = None,
             y_new, st, v, held = step(k, y)
             if stages:
                 stage_q[i] = st[0][N:], st[1][N:], y_new[N:]
-            if not dense:
+            if dense:
+                nodes[k, 0], nodes[k, 1:3], nodes[k, 3] = y, st, y_new
+                held_k[k], v_k[k] = held, v
+            else:
                 qs[i] = (prop.open_loop.out_q[k] @ y).real
                 dqs[i] = (prop.open_loop.out_dq[k] @ y).real
                 vs[i], sat[i] = v, held
-            elif count[k]:
-                j = c * per + first[k] + np.arange(count[k])
-                x = prop.sample_weights[j - c * per] @ np.stack([y, st[0], st[1], y_new])
-                qs[j], dqs[j] = x[:, N:], x[:, :N]
-                sat[j] = held
-                vs[j] = v if (held or not controlled) else x @ prop.Fy[k].T + prop.v2[k]
             y = y_new
             if not np.all(np.isfinite(y)):
                 raise NumericalError(f"state became non-finite at step {i}")
+        if dense:  # the cycle's samples at once
+            j, ks = slice(c * per, (c + 1) * per), prop.sample_step
+            x = np.einsum("jm,jmn->jn", prop.sample_weights, nodes[ks])
+            qs[j], dqs[j], sat[j] = x[:, N:], x[:, :N], held_k[ks]
+            vs[j] = v_k[ks]
+            if controlled:
+                fb = ~held_k[ks]
+                vs[j][fb] = np.einsum("jn,jan->ja", x[fb], prop.Fy[ks[fb]]) + prop.v2[ks[fb]]
         if progress is not None:
             progress.update(1)
     y = prop.leaving(y)

@@ -7,6 +7,8 @@ by a separate code path: dense stage matrices, one dense solve per step), and th
 of the dense monodromy matrix.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,39 @@ def test_multiplier_check_sees_a_stop_at_the_gmres_residual(stiff, monkeypatch):
     cfg = with_overrides(cfg, operation={"crank_speed_rpm": 200.0})
     monkeypatch.setattr(sim, "RITZ_RTOL", np.inf)
     assert _multiplier_error(cfg, build_model(cfg)) > 1e-6
+
+
+def _dense_output_mismatch(prop: FactoredOpenLoop, y0: np.ndarray, cycles: int = 2) -> float:
+    """Largest difference (relative to the peak) between ``march``'s samples and each step's
+    collocation polynomial (Lagrange cubic through the step's start, inner stages and end,
+    :func:`~native_model.collocation.lagrange_weights` at the sample's position), with the
+    nodes from stepping :meth:`FactoredSteps.advance` here."""
+    r = sim.march(prop, cycles, y0=y0)
+    S, per, N = prop.subintervals, prop.samples_per_cycle, prop.n_dof
+    pos = np.arange(per) * S / per                          # sample position in steps
+    x, q = y0, np.empty((cycles * per, N))
+    for c in range(cycles):
+        for k in range(S):
+            end, stages = prop.steps.advance(k, x)
+            at = np.flatnonzero(np.floor(pos + 1e-9).astype(int) == k)
+            w = col.lagrange_weights(pos[at] - k)
+            q[c * per + at] = w @ np.stack([x, stages[0], stages[1], end])[:, N:]
+            x = end
+    return np.max(np.abs(r.q[:-1] - q)) / np.max(np.abs(q))
+
+
+def test_march_samples_are_the_collocation_polynomials(stiff):
+    """March's dense output (all samples of a cycle at once) is, sample by sample, the
+    collocation polynomial of the step holding it, over two cycles from rest (round-off:
+    measured 2e-16)."""
+    cfg, model = stiff
+    prop = precompute(model, Propagation.of(cfg, 45))
+    assert _dense_output_mismatch(prop, np.zeros(prop.n_states)) <= 1e-12
+
+
+def test_dense_output_check_sees_samples_on_the_wrong_step(stiff):
+    """The same check fails when each sample is taken from the next step's polynomial."""
+    cfg, model = stiff
+    prop = precompute(model, Propagation.of(cfg, 45))
+    bad = dataclasses.replace(prop, sample_step=np.minimum(prop.sample_step + 1, prop.subintervals - 1))
+    assert _dense_output_mismatch(bad, np.zeros(prop.n_states)) > 1e-3
