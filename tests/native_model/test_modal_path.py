@@ -45,6 +45,14 @@ def full(model, paper_cfg, modal):
     return precompute(model, st, design=(modal.plant.modes, modal.controller))
 
 
+@pytest.fixture(scope="module")
+def radau(model, paper_cfg, modal):
+    """The full path, Radau scheme, 18 steps per subinterval (maps between the 1-degree
+    samples), closed by the same controller."""
+    st = Propagation.of(paper_cfg, S, control=True, path="full", steps_per_subinterval=18)
+    return precompute(model, st, design=(modal.plant.modes, modal.controller))
+
+
 def _modal_coordinates(Ssys, X):
     """Rows mapping a physical state to the coordinates on the columns of `X` (right
     eigenvectors of `Ssys`), from an independent left eigen-decomposition of `Ssys`
@@ -80,14 +88,15 @@ def test_modal_maps_are_the_full_paper_maps_on_the_retained_modes(modal, full):
     assert np.max(np.abs(modal.g_cl - modal.plant.gQ)) > 0.1 * np.max(np.abs(modal.g_cl))
 
 
-def test_plants_carry_the_first_order_system_of_the_mid_angles(model, modal, full, paper_cfg):
-    """Both paths' plants store eq. (20) frozen at each subinterval's mid-angle
+def test_plants_carry_the_first_order_system_of_the_mid_angles(model, modal, full, radau, paper_cfg):
+    """The plants of both paths and schemes store eq. (20) frozen at each subinterval's mid-angle
     ``(k + 1/2) 2 pi / S``: ``M q'' = -C q' - K q - D_a v`` in the velocity rows, ``q' = q'``
     in the displacement rows (measured 4e-16 of the largest term; tol 1e-12)."""
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
     sys_ = assemble(model, mid, paper_cfg.operation.crank_speed)
     N = model.n_dof
-    for plant in (modal.plant, full.plant):
+    assert radau.plant.subintervals == 360 and radau.plant.steps_per_map == 1     # maps between samples
+    for plant in (modal.plant, full.plant, radau.plant):
         Ssys, G = plant.Ssys, plant.Ainv_D
         top = np.concatenate([sys_.M @ Ssys[:, :N], sys_.M @ G[:, :N]], axis=2)
         want = -np.concatenate([sys_.C, sys_.K, sys_.D_a], axis=2)
@@ -149,13 +158,13 @@ def test_modal_path_refuses_retained_modes_that_are_not_pairs(model, paper_cfg):
     assert precompute(model, replace(st, retained=5)).n_states == 10
 
 
-def test_closed_loop_poles_keep_each_slot_on_its_open_loop_mode(modal, full):
+def test_closed_loop_poles_keep_each_slot_on_its_open_loop_mode(modal, full, radau):
     """``closed_loop_poles`` is ordered like the open-loop modes: the uncontrolled slots are
     the open-loop eigenvalues themselves, and each controlled slot holds the controller's
     pole that replaced that mode, in the same half-plane (a conjugate in the slot would put
     +i omega and -i omega in each other's place)."""
     nc2 = 2 * modal.controller.n_controlled
-    for prop in (modal, full):
+    for prop in (modal, full, radau):
         lam = prop.plant.modes.lam
         poles = closed_loop_poles(prop)
         np.testing.assert_array_equal(poles[:, nc2:], lam[:, nc2:poles.shape[1]])

@@ -1,0 +1,88 @@
+"""The propagator types of one setting agree where their definitions coincide: the Radau
+maps of several steps (``steps_per_subinterval`` > 1, boundaries on the samples) are the
+same Radau steps as the banded factored ones; a closed loop with zero gains is the open loop,
+extra stage loads included; a saturated constant law holds the clipped voltage."""
+
+import numpy as np
+import pytest
+
+from native_model.assembly import build_model
+from native_model.simulation import (
+    FactoredClosedLoop,
+    FactoredOpenLoop,
+    GivenGains,
+    MapOpenLoop,
+    Propagation,
+    march,
+    precompute,
+)
+
+
+@pytest.fixture(scope="module")
+def model(paper_cfg):
+    return build_model(paper_cfg)
+
+
+def _settings(cfg, S, **kw):
+    return Propagation(subintervals=S, crank_speed=cfg.operation.crank_speed, damping="stiffness",
+                       damping_ratio=0.05, retained=5, **kw)
+
+
+def test_multi_step_maps_are_the_factored_radau_steps(model, paper_cfg):
+    """20 subintervals of 36 Radau steps as explicit maps of 2 steps each (the 1-degree
+    samples on their boundaries) against 720 single banded Radau steps, with the settings'
+    damping (stiffness-proportional, ratio 0.05: not the configuration's modal 0.01): the
+    same discrete solution, one cycle from rest (measured 6e-12 (q) and 5e-11 (q') of the
+    peak: the round-off of the stiff stage solves, dense against banded; tol 1e-9). Both count 720 Radau steps per cycle. At 2-degree samples the maps are of 4 steps and give
+    every other sample."""
+    maps = precompute(model, _settings(paper_cfg, 20, steps_per_subinterval=36, explicit_maps=True))
+    fact = precompute(model, _settings(paper_cfg, 720))
+    assert isinstance(maps, MapOpenLoop) and isinstance(fact, FactoredOpenLoop)
+    assert maps.scheme == "radau" and maps.steps_per_map == 2
+    assert maps.subintervals * maps.steps_per_map == fact.subintervals == 720
+    a, b = march(maps, 1), march(fact, 1)
+    np.testing.assert_allclose(a.crank_angle, b.crank_angle, rtol=0, atol=1e-12)
+    for x, y in ((a.q, b.q), (a.dq, b.dq)):
+        assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y))
+    # 2-degree samples: maps of 4 steps, every other sample of the 1-degree response
+    coarse = precompute(model, _settings(paper_cfg, 20, steps_per_subinterval=36, explicit_maps=True,
+                                         resolution_deg=2.0))
+    assert coarse.steps_per_map == 4 and coarse.samples_per_cycle == 180
+    c = march(coarse, 1)
+    np.testing.assert_allclose(c.crank_angle, b.crank_angle[::2], rtol=0, atol=1e-12)
+    assert np.max(np.abs(c.q - b.q[::2])) <= 1e-9 * np.max(np.abs(b.q))
+
+
+def test_zero_gain_loop_is_the_open_loop_and_saturation_holds_the_clipped_law(model, paper_cfg):
+    """Factored Radau steps with extra stage loads (a random force of the model's load size at
+    every stage): the loop closed by ``Fx = 0, v2 = 0`` is the open loop (measured equal; tol
+    1e-12 of the peak); the constant law ``v2 = (200, -300, 50) V`` saturating at 100 V is
+    propagated with ``(100, -100, 50) V`` held, the same as the unsaturated law ``v2 = (100,
+    -100, 50) V`` through the feedback's Woodbury form (measured 1e-11 of the peak, the stiff
+    stage solves' round-off; tol 1e-9), and both differ from the open loop."""
+    S = 24
+    open_ = precompute(model, _settings(paper_cfg, S))
+    N, na = model.n_dof, open_.n_inputs
+    rng = np.random.default_rng(7)
+    scale = np.max(np.abs(open_.steps.F))
+    loads = scale * rng.normal(size=(S, 3 * N))
+
+    def closed(v2):
+        gains = GivenGains(np.zeros((S, na, 2 * N)), np.tile(np.asarray(v2, float), (S, 1)))
+        prop = precompute(model, _settings(paper_cfg, S, control=gains))
+        assert isinstance(prop, FactoredClosedLoop)
+        return prop
+
+    ref = march(open_, 1, loads=loads)
+    peak = np.max(np.abs(ref.q))
+    zero = march(closed([0.0] * na), 1, loads=loads)
+    assert np.max(np.abs(zero.q - ref.q)) <= 1e-12 * peak
+    sat = march(closed([200.0, -300.0, 50.0]), 1, limit=100.0, loads=loads)
+    assert np.all(sat.saturated[:-1])
+    held = march(closed([100.0, -100.0, 50.0]), 1, loads=loads)
+    assert not np.any(held.saturated)
+    for x, y in ((sat.q, held.q), (sat.dq, held.dq)):
+        assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y))
+    assert np.max(np.abs(held.q - ref.q)) > 1e-5 * peak
+    # the loads matter: without them the response is another
+    assert np.max(np.abs(march(open_, 1).q - ref.q)) > 1e-3 * peak
