@@ -315,28 +315,36 @@ class FactoredSteps:
         kl = int(3 * np.max(np.abs(rank[rows] - rank[cols])) + 2)
         # coefficients of the blocks J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i and
         # -L_i0 = -(C_i + h c_i K_i), -L_i1 = -K_i, on the lincomb's terms
-        co = np.empty((S, 3, 5, nt))
-        co[:, :, :3] = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
-        co[:, np.arange(3), np.arange(3)] += M
-        np.negative(C + h * RADAU_C[None, :, None] * K, out=co[:, :, 3])
-        np.negative(K, out=co[:, :, 4])
-        # band storage of each step, column-major (3 kl + 1, n) (LAPACK's, ku = kl for the fill)
+        coJ = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
+        coJ[:, np.arange(3), np.arange(3)] += M
+        coL = np.empty((S, 3, 2, nt))
+        np.negative(C + h * RADAU_C[None, :, None] * K, out=coL[:, :, 0])
+        np.negative(K, out=coL[:, :, 1])
+        # where the product's entry (e, 9 s + block) goes: band storage of each step,
+        # column-major (3 kl + 1, n) (LAPACK's, ku = kl for the fill); and (e, 6 s + block)
+        # in the values of the L_k's CSR (rows in the banded order)
         R, Cc = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(3)])
         R, Cc = new[R], new[Cc]
-        band = (Cc * (3 * kl + 1) + 2 * kl + R - Cc).reshape(3, 3, nnz)
+        nb, m = n * (3 * kl + 1), FACTOR_CHUNK
+        band = (Cc * (3 * kl + 1) + 2 * kl + R - Cc).reshape(9, nnz)
+        J_at = (np.arange(m)[None, :, None] * nb + band.T[:, None, :]).reshape(nnz, 9 * m)
         LR, LC = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(2)])
-        LR = new[LR]                                      # rows in the banded order
+        LR = new[LR]
         lorder = np.lexsort((LC, LR))
+        lpos = np.empty_like(lorder)
+        lpos[lorder] = np.arange(lorder.size)
+        L_at = (np.arange(m)[None, :, None] * 6 * nnz + lpos.reshape(6, nnz).T[:, None, :]).reshape(nnz, 6 * m)
         lptr = np.concatenate([[0], np.cumsum(np.bincount(LR, minlength=n))]).astype(np.int32)
-        ab = np.zeros((S, n, 3 * kl + 1))
+        ab = np.empty((S, n, 3 * kl + 1))
         L = np.empty((S, 6 * nnz))
         factors = []
-        for s0 in range(0, S, FACTOR_CHUNK):              # a few steps at a time: values stay in cache
-            k = slice(s0, min(S, s0 + FACTOR_CHUNK))
-            vals = (matrix.basis @ co[k].reshape(-1, nt).T).T.reshape(-1, 3, 5, nnz)
-            ab[k].reshape(vals.shape[0], -1)[:, band] = vals[:, :, :3]
-            L[k] = vals[:, :, 3:].reshape(vals.shape[0], -1)[:, lorder]
-            for j in range(k.start, k.stop):
+        for s0 in range(0, S, m):                         # a few steps at a time: all in cache
+            k = slice(s0, min(S, s0 + m))
+            c = k.stop - s0
+            ab[k] = 0.0
+            ab[k].reshape(-1)[J_at[:, :9 * c]] = matrix.basis @ coJ[k].reshape(-1, nt).T
+            L[k].reshape(-1)[L_at[:, :6 * c]] = matrix.basis @ coL[k].reshape(-1, nt).T
+            for j in range(s0, k.stop):
                 lu, piv, info = dgbtrf(ab[j].T, kl, kl, overwrite_ab=1)
                 if info != 0:
                     raise NumericalError(f"Radau stage matrix singular at step {j}")

@@ -160,7 +160,8 @@ def matrix_block_columns(pattern: Pattern, element_dofs: np.ndarray, mats: np.nd
     ``mats`` (n_e, 6, 6) element-frame matrices; ``group`` (n_e,) the group of each element.
     """
     P = ROTATION_PARTS
-    blocks = np.einsum("iba,ebc,jcd->eijad", P, mats, P)      # R_i^T A_e R_j
+    # R_i^T A_e R_j by two products (each R_i a signed partial permutation: exact)
+    blocks = (P.transpose(0, 2, 1)[None, :, None] @ np.asarray(mats, float)[:, None, None]) @ P[None, None]
     ed = np.asarray(element_dofs)
     r = np.broadcast_to(ed[:, None, None, :, None], blocks.shape)
     c = np.broadcast_to(ed[:, None, None, None, :], blocks.shape)
@@ -177,23 +178,21 @@ def side_block_columns(element_dofs: np.ndarray, arrays: list, targets: list, n_
 
     ``arrays[e]`` (6, m_e) element-frame arrays, ``targets[e]`` (m_e,) their global columns.
     """
-    P = ROTATION_PARTS
-    pos, cols, vals = [], [], []
-    for e, (X, tgt) in enumerate(zip(arrays, targets)):
-        X = np.asarray(X, float).reshape(6, -1)
-        if X.shape[1] == 0:
-            continue
-        B = np.einsum("iba,bm->iam", P, X)                     # R_i^T X_e  (3, 6, m)
-        dofs = np.asarray(element_dofs[e])
-        r = np.broadcast_to(dofs[None, :, None], B.shape)
-        t = np.broadcast_to(np.asarray(tgt)[None, None, :], B.shape)
-        j = np.broadcast_to(offset + 3 * group[e] + np.arange(3)[:, None, None], B.shape)
-        keep = (r < n_rows) & (B != 0.0)
-        pos.append(r[keep] * n_cols + t[keep])
-        cols.append(j[keep])
-        vals.append(B[keep])
-    cat = (lambda xs, dt: np.concatenate(xs) if xs else np.zeros(0, dt))
-    return cat(pos, int), cat(cols, int), cat(vals, float)
+    widths = [np.asarray(X).size // 6 for X in arrays]
+    m = max(widths, default=0)
+    ne = len(widths)
+    X = np.zeros((ne, 6, m))                                  # the arrays padded to m columns
+    tgt = np.zeros((ne, m), int)
+    for e, (A, t) in enumerate(zip(arrays, targets)):
+        X[e, :, :widths[e]] = np.asarray(A, float).reshape(6, -1)
+        tgt[e, :widths[e]] = t
+    B = np.einsum("iba,ebm->eiam", ROTATION_PARTS, X)         # R_i^T X_e  (n_e, 3, 6, m)
+    r = np.broadcast_to(np.asarray(element_dofs)[:ne, None, :, None], B.shape)
+    t = np.broadcast_to(tgt[:, None, None, :], B.shape)
+    j = np.broadcast_to(offset + 3 * np.asarray(group)[:ne, None, None, None]
+                        + np.arange(3)[None, :, None, None], B.shape)
+    keep = (r < n_rows) & (B != 0.0) & (np.arange(m) < np.array(widths)[:, None])[:, None, None, :]
+    return r[keep] * n_cols + t[keep], j[keep], B[keep]
 
 
 def matrix_lincomb(pattern: Pattern, triplets: list, n_terms: int) -> Lincomb:
