@@ -376,8 +376,7 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
     co = st.coefficients(mo, beta)
     M, C, K, Kst = (st.matrix.dense(co[k]) for k in ("M", "C", "K", "K_structural"))
     if damping == "modal":
-        series = modal_damping_series(model)
-        C = C + (ratio * series(mo.crank_angle) if series is not None else modal_damping_matrix(M, Kst, ratio))
+        C = C + modal_damping_at(model, mo.crank_angle, co, ratio, M, Kst)
     sys_ = System(mo.crank_angle, float(omega), M, C, K, st.load.dense(co["P"])[..., 0],
                   st.actuator.dense(co["D_a"]), np.swapaxes(st.sensor_t.dense(co["D_s"]), 1, 2),
                   Kst, damping, model.dof_names)
@@ -385,6 +384,21 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
         if not np.all(np.isfinite(getattr(sys_, name))):
             raise NumericalError(f"assembled {name} has non-finite entries")
     return sys_
+
+
+def modal_damping_at(model: LinkageModel, crank_angle: np.ndarray, co: dict, ratio: float,
+                     M: np.ndarray | None = None, Kst: np.ndarray | None = None) -> np.ndarray:
+    """The modal damping matrices (n, N, N) of `ratio` at `crank_angle`: from the model's
+    Fourier series (:func:`modal_damping_series`), or where it has none by eigen-decomposition
+    of ``M``, ``K_structural`` (formed from the coefficients `co` of
+    :meth:`Structure.coefficients` unless given)."""
+    series = modal_damping_series(model)
+    if series is not None:
+        return ratio * series(crank_angle)
+    st = model.structure
+    M = st.matrix.dense(co["M"]) if M is None else M
+    Kst = st.matrix.dense(co["K_structural"]) if Kst is None else Kst
+    return modal_damping_matrix(M, Kst, ratio)
 
 
 def modal_damping_matrix(M: np.ndarray, K: np.ndarray, ratio: float) -> np.ndarray:

@@ -28,8 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgbtrs as _dgbtrs
-from scipy.linalg.lapack import dgetrf as _dgetrf
-from scipy.linalg.lapack import dgetrs as _dgetrs
+from scipy.linalg.lapack import dgesv as _dgesv
 
 # scipy's compiled CSR kernel (what ``csr_matrix @ vector`` runs), called on the steps' shared
 # pattern without building a matrix object per step (the object's checks cost 5-30 us a call)
@@ -116,11 +115,9 @@ def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
 def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
     """The stage-state maps of :func:`radau_maps` for a batch of steps, into `out` (S, 3, 2N, ncol).
 
-    Each step's stage system ``J a = R`` (3N unknowns, ``ncol`` right-hand sides) is solved by
-    LAPACK directly on the arrays as laid out here, both stored transposed (``Jt = J^T``,
-    ``Rt = R^T``, C order: ``J`` and ``R`` in Fortran order), so that nothing is copied into
-    Fortran order: ``dgetrf`` (partial pivoting by rows of ``J``, as a solve of ``J`` would)
-    and ``dgetrs`` in place.
+    Each step's stage system ``J a = R`` (3N unknowns, ``ncol`` right-hand sides) is built
+    transposed (``Jt = J^T``, ``Rt = R^T``, C order) and solved in place by
+    :func:`solve_stage_systems`, so that nothing is copied into Fortran order.
     """
     S, _, N, _ = M.shape
     na = B.shape[-1]
@@ -135,15 +132,7 @@ def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
     Rt[:, 2 * N] = F
     for i in range(3):                                 # the input of each stage alone
         Rt[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = B[:, i].transpose(0, 2, 1)
-    Jf, Rf = Jt.reshape(S, n3, n3), Rt.reshape(S, ncol, n3)
-    for s in range(S):
-        lu, piv, info = _dgetrf(Jf[s].T, overwrite_a=1)
-        if info == 0:
-            x, info = _dgetrs(lu, piv, Rf[s].T, overwrite_b=1)
-            if not np.shares_memory(x, Rf):
-                Rf[s] = x.T
-        if info != 0:
-            raise NumericalError(f"Radau stage matrix singular at step {s} of a batch")
+    solve_stage_systems(Jt.reshape(S, n3, n3), Rt.reshape(S, ncol, n3))
     # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] u (X^T in Rt).  Stage i state (P_i, Q_i) = E_i x + ...
     out[:, :, :N] = (h * RADAU_A @ Rt).transpose(0, 2, 3, 1)
     out[:, :, N:] = (h * h * _A2 @ Rt).transpose(0, 2, 3, 1)
@@ -153,7 +142,26 @@ def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
     out[:, :, N + i, i] += h * RADAU_C[None, :, None]
 
 
-def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray, stages: bool = True) -> StepMaps:
+def solve_stage_systems(Jt: np.ndarray, Rt: np.ndarray) -> None:
+    """Solve the stage systems ``J_s X_s = R_s`` of a batch of steps in place: ``Jt`` (S, 3N, 3N)
+    and ``Rt`` (S, ncol, 3N) hold ``J_s^T`` and ``R_s^T`` in C order (``J``, ``R`` in Fortran
+    order, as LAPACK takes them); on return ``Rt`` holds ``X_s^T`` and ``Jt`` the LU factors.
+    ``dgesv`` pivots by rows of ``J`` (as a solve of ``J`` would).
+
+    Raises
+    ------
+    NumericalError
+        If a stage matrix is singular.
+    """
+    for s in range(Jt.shape[0]):
+        _, _, x, info = _dgesv(Jt[s].T, Rt[s].T, overwrite_a=1, overwrite_b=1)
+        if info != 0:
+            raise NumericalError(f"Radau stage matrix singular at step {s} of a batch")
+        if not np.shares_memory(x, Rt):
+            Rt[s] = x.T
+
+
+def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray) -> StepMaps:
     """The step maps of `op` under the feedback ``v = Fy_k x(t) + v2_k`` at every stage (gains
     held over the step, feedback continuous), from the open loop's stage-input maps ``U``.
 
@@ -161,7 +169,7 @@ def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray, stages: bool 
     (``E_i``, ``e_i`` the open loop's stage maps) give ``(I - Fy U) u = Fy (E x + e) + v2``, a
     3 n_a system per step: the collocation equations with ``C - B F_p`` and ``K - B F_q`` in
     the stage matrices (a rank-3 n_a update of the stage matrix, Woodbury), without a second
-    solve of size 3N. ``stages=False`` forms the end-of-step maps only.
+    solve of size 3N.
 
     Parameters
     ----------
@@ -179,22 +187,9 @@ def closed_loop_maps(op: StepMaps, Fy: np.ndarray, v2: np.ndarray, stages: bool 
     U = op.maps[..., n + 1:]                                       # (S, 3, 2N, 3 n_a)
     Phi = op.Phi + U[:, 2] @ u[..., :n]
     g = op.g + (U[:, 2] @ u[..., n:])[..., 0]
-    if not stages:
-        return StepMaps(Phi, g, None, None, None, None)
     stage = op.stage + U[:, :2] @ u[:, None, :, :n]
     stage_g = op.stage_g + (U[:, :2] @ u[:, None, :, n:])[..., 0]
     return StepMaps(Phi, g, None, stage, stage_g, None)
-
-
-def compose_steps(Phi: np.ndarray, c: np.ndarray) -> tuple:
-    """The affine maps ``x -> Phi x + c`` of q consecutive steps (axis 1 of ``Phi`` (P, q, n, n)
-    and ``c`` (P, q, n, k): k constant columns, e.g. load and held inputs) composed into one per
-    group P: ``(Phi (P, n, n), c (P, n, k))``, the first step applied first."""
-    P, cc = Phi[:, 0].copy(), c[:, 0].copy()
-    for j in range(1, Phi.shape[1]):
-        cc = Phi[:, j] @ cc + c[:, j]
-        P = Phi[:, j] @ P
-    return P, cc
 
 
 @dataclass(frozen=True)

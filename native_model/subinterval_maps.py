@@ -12,11 +12,15 @@ of its steps' maps:
   loop from its open loop's stage-input maps (:func:`native_model.collocation.closed_loop_maps`:
   a 3 n_a system per step, no second solve of size 3N).
 
-The step maps are formed a batch of subintervals at a time (:data:`SUBINTERVAL_CHUNK`), so the
+The steps are taken a batch of subintervals at a time (:data:`STEPS_PER_BATCH`), so the
 memory is that of the piece maps (S p of them) however many steps a subinterval takes: the
-march, the periodic solve and the saturated cycles then cost the same at any ``m``. The result
-is the Radau solution at ``m`` steps per subinterval, sampled at the piece boundaries (the same
-numbers as stepping, up to round-off).
+march, the periodic solve and the saturated cycles then cost the same at any ``m``. Each
+batch's stage systems are assembled straight from the model's linear combinations and solved
+in place, transposed (:mod:`native_model.stage_systems`); the end-of-step maps, their closed
+loop and their products stay transposed (``x_{k+1}^T = {x_k, 1, ...}^T Y_k``, one matrix
+product per step and piece) until the pieces' maps are stored. The result is the Radau
+solution at ``m`` steps per subinterval, sampled at the piece boundaries (the same numbers as
+stepping, up to round-off).
 """
 
 from __future__ import annotations
@@ -25,11 +29,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from native_model.assembly import LinkageModel, assemble
-from native_model.collocation import RADAU_C, closed_loop_maps, compose_steps, radau_maps
+from native_model.assembly import LinkageModel
+from native_model.collocation import RADAU_A, RADAU_C, solve_stage_systems
+from native_model.stage_systems import stage_system_columns, stage_systems
 
-#: Gain subintervals per batch of step maps (bounds the memory of the steps' maps).
-SUBINTERVAL_CHUNK = 16
+_A2 = RADAU_A @ RADAU_A
+
+#: Radau steps per batch of stage systems (bounds the memory of the steps' systems and maps,
+#: which stay in cache).
+STEPS_PER_BATCH = 64
+
+
+def subintervals_per_batch(m: int) -> int:
+    """Gain subintervals per batch at `m` Radau steps each (whole subintervals, about
+    :data:`STEPS_PER_BATCH` steps)."""
+    return max(1, STEPS_PER_BATCH // m)
 
 
 @dataclass(frozen=True)
@@ -86,20 +100,78 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
     Phi_cl = g_cl = None
     if Fy is not None:
         Phi_cl, g_cl = np.empty((P, n, n)), np.empty((P, n))
-    for k0 in range(0, S, SUBINTERVAL_CHUNK):
-        k1 = min(S, k0 + SUBINTERVAL_CHUNK)
+    chunk = subintervals_per_batch(m)
+    work = np.empty((chunk * m, 3 * N * (3 * N + stage_system_columns(N, na))))
+    for k0 in range(0, S, chunk):
+        k1 = min(S, k0 + chunk)
         steps = np.arange(k0 * m, k1 * m)
-        st = assemble(model, (omega * h * (steps[:, None] + RADAU_C[None, :])).ravel(), omega, damping, ratio)
-        shp = (len(steps), 3)
-        op = radau_maps(*(getattr(st, a).reshape(shp + (N, N)) for a in ("M", "C", "K")),
-                        st.P.reshape(shp + (N,)), -st.D_a.reshape(shp + (N, na)), h)
+        Jt, Rt = stage_systems(model, omega * h * (steps[:, None] + RADAU_C[None, :]), omega, h,
+                               damping, ratio, work)
+        solve_stage_systems(Jt, Rt)
+        Y = _end_maps(Rt, h, N)
         j = slice(k0 * p, k1 * p)
-        grouped = (-1, q, n)
-        Phi[j], c[j] = compose_steps(op.Phi.reshape(grouped + (n,)),
-                                     np.concatenate([op.g[..., None], op.G], axis=2).reshape(grouped + (1 + na,)))
+        held = np.concatenate([Y[:, :n + 1], _held_input(Y, n, na)], axis=1)
+        Z = _composed(held.reshape((-1, q) + held.shape[1:]), n)
+        Phi[j], c[j] = Z[:, :n].transpose(0, 2, 1), Z[:, n:].transpose(0, 2, 1)
         if Fy is not None:
-            cl = closed_loop_maps(op, np.repeat(Fy[k0:k1], m, axis=0), np.repeat(v2[k0:k1], m, axis=0),
-                                  stages=False)
-            Phi_cl[j], gc = compose_steps(cl.Phi.reshape(grouped + (n,)), cl.g.reshape(grouped + (1,)))
-            g_cl[j] = gc[..., 0]
+            F, v = np.repeat(Fy[k0:k1], m, axis=0), np.repeat(v2[k0:k1], m, axis=0)
+            Z = _composed(_closed_end_maps(Rt, Y, F, v, h, N).reshape((-1, q, n + 1, n)), n)
+            Phi_cl[j], g_cl[j] = Z[:, :n].transpose(0, 2, 1), Z[:, n]
     return PieceMaps(Phi, c[..., 0], c[..., 1:], Phi_cl, g_cl, h * q, p, q)
+
+
+def _end_maps(Xt: np.ndarray, h: float, N: int) -> np.ndarray:
+    """The end-of-step state maps, transposed: ``Y`` (S, ncol, 2N) with ``x_{k+1}^T =
+    {x_k, 1, u}^T Y_k`` (``u`` the stage inputs), from the solved stage systems ``Xt``
+    (S, ncol, 3N: the stage accelerations' maps, transposed). Radau IIA is stiffly accurate:
+    the end state is the last stage's, ``P_3 = p + h sum_j A_3j a_j``,
+    ``Q_3 = q + h p + h^2 sum_j (A^2)_3j a_j``."""
+    S, ncol, _ = Xt.shape
+    Y = (np.stack([h * RADAU_A[2], h * h * _A2[2]]) @ Xt.reshape(S, ncol, 3, N)).reshape(S, ncol, 2 * N)
+    i = np.arange(N)
+    Y[:, i, i] += 1.0
+    Y[:, i, N + i] += h
+    Y[:, N + i, N + i] += 1.0
+    return Y
+
+
+def _held_input(Y: np.ndarray, n: int, na: int) -> np.ndarray:
+    """Rows of ``Y`` for an input held over the step (the same at every stage), (S, n_a, 2N)."""
+    u = Y[:, n + 1:]
+    return u[:, :na] + u[:, na:2 * na] + u[:, 2 * na:]
+
+
+def _closed_end_maps(Xt, Y, Fy, v2, h: float, N: int) -> np.ndarray:
+    """The end-of-step maps, transposed ((S, 2N + 1, 2N): ``x_{k+1}^T = {x_k, 1}^T Y^cl_k``),
+    under ``v = Fy_k x(t) + v2_k`` at every stage (Woodbury, as
+    :func:`native_model.collocation.closed_loop_maps`): the stage inputs ``u_i = Fy x_i + v2``
+    with the stage states ``x_i = E_i {x, 1, u}`` solve ``(I - Fy U) u = Fy (E x + e) + v2``.
+    ``Fy x_i`` is formed from the stage accelerations directly: ``Fy E_i = sum_j (h A_ij Fy_p +
+    h^2 (A^2)_ij Fy_q) X_j`` plus the identity terms ``Fy_p + h c_i Fy_q`` (q' columns),
+    ``Fy_q`` (q columns)."""
+    S, ncol, _ = Xt.shape
+    n, na = 2 * N, Fy.shape[1]
+    Fp, Fq = Fy[:, :, :N], Fy[:, :, N:]
+    G = (h * RADAU_A[None, :, None, :, None] * Fp[:, None, :, None, :]
+         + h * h * _A2[None, :, None, :, None] * Fq[:, None, :, None, :]).reshape(S, 3 * na, 3 * N)
+    FX = Xt @ np.swapaxes(G, 1, 2)                     # (S, ncol, 3 n_a): Fy times each stage's maps
+    FX = FX.reshape(S, ncol, 3, na)
+    FX[:, :N] += np.swapaxes(Fp, 1, 2)[:, :, None, :] + h * RADAU_C[None, None, :, None] * np.swapaxes(Fq, 1, 2)[:, :, None, :]
+    FX[:, N:n] += np.swapaxes(Fq, 1, 2)[:, :, None, :]
+    FX = FX.reshape(S, ncol, 3 * na)
+    T = np.eye(3 * na) - np.swapaxes(FX[:, n + 1:], 1, 2)
+    FE = np.swapaxes(FX[:, :n + 1], 1, 2).copy()       # (S, 3 n_a, 2N + 1)
+    FE[:, :, n] += np.tile(v2, (1, 3))
+    u = np.linalg.solve(T, FE)
+    return Y[:, :n + 1] + np.swapaxes(u, 1, 2) @ Y[:, n + 1:]
+
+
+def _composed(Y: np.ndarray, n: int) -> np.ndarray:
+    """The transposed affine maps ``Y`` (P, q, n + k, n) of q consecutive steps (rows: the state,
+    then k constant rows: load, held inputs) composed into one per group: (P, n + k, n), the
+    first step applied first."""
+    Z = Y[:, 0].copy()
+    for k in range(1, Y.shape[1]):
+        Z = Z @ Y[:, k, :n]
+        Z[:, n:] += Y[:, k, n:]
+    return Z

@@ -267,30 +267,37 @@ def test_closed_loop_maps_equal_the_collocation_of_the_closed_loop(paper_cfg):
     assert np.abs(held - want.Phi).max() > 1e-2 * np.abs(want.Phi).max()
 
 
-def test_subinterval_maps_are_the_products_of_the_step_maps(paper_cfg):
+@pytest.mark.parametrize("damping", ["modal", "stiffness"])
+def test_subinterval_maps_are_the_products_of_the_step_maps(paper_cfg, damping):
     """A piece's maps (open loop with the input held, and closed loop) are the products of its
-    Radau steps' maps, formed batch by batch: equal to the step-by-step products to 1e-10
-    (measured 1e-15: the same products). The check fails pieces that start one step late (load
-    part off by 9 %)."""
+    Radau steps' maps, formed batch by batch from the stage systems assembled straight from the
+    model's linear combinations (:mod:`native_model.stage_systems`): equal to the step-by-step
+    products of :func:`radau_maps` on the assembled matrices to 1e-10 (round-off of the stiff
+    stage systems; measured 1e-11), for each damping model (the dense modal damping is added
+    to the blocks separately). The check fails pieces that start one step late (load part off
+    by 9 %)."""
     from native_model.collocation import closed_loop_maps
-    from native_model.subinterval_maps import SUBINTERVAL_CHUNK, subinterval_maps
-    model = build_model(paper_cfg)
-    w = paper_cfg.operation.crank_speed
-    S, m, p = SUBINTERVAL_CHUNK + 4, 4, 2                 # two batches, 2 pieces of 2 steps each
+    from native_model.subinterval_maps import subinterval_maps, subintervals_per_batch
+    cfg = with_overrides(paper_cfg, model={"damping": damping})
+    model = build_model(cfg)
+    w = cfg.operation.crank_speed
+    m, p = 4, 2
+    chunk = subintervals_per_batch(m)
+    S = chunk + 4                                        # two batches, 2 pieces of 2 steps each
     rng = np.random.default_rng(6)
-    N, na = model.n_dof, len(paper_cfg.actuators)
+    N, na = model.n_dof, len(cfg.actuators)
     Fy, v2 = rng.normal(size=(S, na, 2 * N)) * 20.0, rng.normal(size=(S, na)) * 100.0
     got = subinterval_maps(model, S, m, p, w, Fy, v2)
     sysm, h = _paper_stage_system(model, S * m, w)
     op = radau_maps(*sysm, h)
-    cl = closed_loop_maps(op, np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0), stages=False)
+    cl = closed_loop_maps(op, np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0))
     assert got.h == pytest.approx(2 * h) and got.steps_per_piece == 2 and got.Phi.shape[0] == S * p
 
     def product(j, shift=0):
         a, b = 2 * j + shift, 2 * j + 1 + shift
         return (op.Phi[b] @ op.Phi[a], op.Phi[b] @ op.g[a] + op.g[b], op.Phi[b] @ op.G[a] + op.G[b],
                 cl.Phi[b] @ cl.Phi[a], cl.Phi[b] @ cl.g[a] + cl.g[b])
-    for j in (0, 17, 2 * SUBINTERVAL_CHUNK + 1, S * p - 1):
+    for j in (0, 17, 2 * chunk + 1, S * p - 1):
         for x, y in zip((got.Phi[j], got.g[j], got.G[j], got.Phi_cl[j], got.g_cl[j]), product(j)):
             assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), j
     late = product(5, shift=1)

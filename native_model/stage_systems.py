@@ -1,0 +1,106 @@
+"""The Radau stage systems of a batch of steps assembled straight from the model's linear
+combinations (:mod:`native_model.lincomb`), transposed as LAPACK takes them.
+
+A step's stage system ``J a = R`` (:mod:`native_model.collocation`) has the blocks
+``J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i`` and the right-hand-side columns
+``-(C_i + h c_i K_i)`` (of ``q'``), ``-K_i`` (of ``q``), ``F_i`` and the stage inputs ``B_i``.
+``M``, ``C``, ``K`` are linear combinations of constant sparse arrays with angle-dependent
+coefficients, so every block is one too: its coefficients are the combination of the stage's
+``M``, ``C``, ``K`` coefficients. All 15 sparse blocks of a step then come from one sparse
+product with the constant arrays and one scatter into ``J^T`` and ``R^T`` (C order: ``J``,
+``R`` in Fortran order), with no dense ``M``, ``C``, ``K`` formed; the dense modal damping
+(a Fourier series in the angle) is added to its blocks. The numbers are those of assembling
+``M``, ``C``, ``K`` (:func:`native_model.assembly.assemble`) and forming the blocks from them,
+up to round-off (the test compares).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from native_model.assembly import DAMPING_MODELS, LinkageModel, modal_damping_at, stiffness_damping_coefficient
+from native_model.collocation import RADAU_A, RADAU_C
+from native_model.errors import InputError, NumericalError
+
+_A2 = RADAU_A @ RADAU_A
+
+
+def stage_system_columns(N: int, n_a: int) -> int:
+    """Right-hand-side columns of a stage system: ``x = {q', q}``, the load, the stage inputs."""
+    return 2 * N + 1 + 3 * n_a
+
+
+def _scatter_positions(model: LinkageModel) -> np.ndarray:
+    """Flat positions (15 nnz,) in a step's ``[J^T | R^T]`` buffer of the pattern entries of
+    the nine ``J`` blocks (i, j) and the six sparse right-hand-side blocks (q' and q columns of
+    each stage)."""
+    lc = model.structure.matrix
+    N = model.n_dof
+    n3 = 3 * N
+    r = np.repeat(np.arange(N), np.diff(lc.indptr))        # entry (r, c) of an N x N block
+    c = np.asarray(lc.indices)
+    J = [(j * N + c) * n3 + i * N + r for i in range(3) for j in range(3)]      # Jt[(j, c), (i, r)]
+    R = [n3 * n3 + (part * N + c) * n3 + i * N + r for part in (0, 1) for i in range(3)]   # Rt[col, (i, r)]
+    return np.concatenate(J + R)
+
+
+def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: float,
+                  damping: str | None = None, ratio: float | None = None,
+                  work: np.ndarray | None = None) -> tuple:
+    """``(Jt, Rt)``: the transposed stage matrices (S, 3N, 3N) and right-hand sides
+    (S, ncol, 3N) of the steps whose stage crank angles are `angles` (S, 3), step `h`.
+
+    Parameters
+    ----------
+    omega : float
+        Crank speed (rad/s).
+    damping, ratio : str, float or None
+        Physical damping model and ratio (:func:`~native_model.assembly.assemble`; None: the
+        configuration's).
+    work : ndarray or None
+        A buffer of at least (S, 3N (3N + ncol)) to build them in (reused from batch to batch:
+        fresh memory costs a page fault per page written).
+    """
+    damping = model.cfg.model.damping if damping is None else damping
+    ratio = model.cfg.model.damping_ratio if ratio is None else ratio
+    if damping not in DAMPING_MODELS:
+        raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
+    st = model.structure
+    S = angles.shape[0]
+    N = model.n_dof
+    n3 = 3 * N
+    na = st.actuator.shape[1]
+    ncol = stage_system_columns(N, na)
+    beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
+    mo = st.motion(model.fourbar, angles.ravel(), omega)
+    co = st.coefficients(mo, beta)
+    nt = st.matrix.n_terms
+    # the sparse blocks' coefficients: J_ij = sum_t W_ijt {M, C, K}_i, then -(C_i + h c_i K_i), -K_i
+    mck = np.stack([co["M"], co["C"], co["K"]], axis=1).reshape(S, 3, 3, nt)    # (step, stage i, M/C/K, term)
+    W = np.stack([np.eye(3), h * RADAU_A, h * h * _A2], axis=-1)
+    sets = np.empty((S, 15, nt))
+    sets[:, :9] = (W @ mck).reshape(S, 9, nt)
+    sets[:, 9:12] = -(mck[:, :, 1] + h * RADAU_C[None, :, None] * mck[:, :, 2])
+    sets[:, 12:] = -mck[:, :, 2]
+    if not (np.all(np.isfinite(sets)) and np.all(np.isfinite(co["P"])) and np.all(np.isfinite(co["D_a"]))):
+        raise NumericalError("assembled stage matrices have non-finite entries")
+    vals = st.matrix.values(sets.reshape(S * 15, nt)).reshape(S, -1)
+    buf = np.empty((S, n3 * (n3 + ncol))) if work is None else work[:S]
+    buf.fill(0.0)
+    buf[:, _scatter_positions(model)] = vals
+    Jt = buf[:, :n3 * n3].reshape(S, n3, n3)
+    Rt = buf[:, n3 * n3:].reshape(S, ncol, n3)
+    R5 = Rt.reshape(S, ncol, 3, N)                            # R5[s, col, i, a] = R[s, (i, a), col]
+    R5[:, 2 * N] = st.load.dense(co["P"])[..., 0].reshape(S, 3, N)
+    Ba = st.actuator.dense(co["D_a"]).reshape(S, 3, N, na)
+    for i in range(3):                                        # the input of each stage alone: B = -D_a
+        R5[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = -Ba[:, i].transpose(0, 2, 1)
+    if damping == "modal":
+        Cm = modal_damping_at(model, mo.crank_angle, co, ratio).reshape(S, 3, N, N)
+        J5 = Jt.reshape(S, 3, N, 3, N)                        # J5[s, j, b, i, a] = J[s, (i, a), (j, b)]
+        for i in range(3):                                    # J_ij += h A_ij C_i; the q' columns -= C_i
+            CmT = Cm[:, i].transpose(0, 2, 1)
+            for j in range(3):
+                J5[:, j, :, i, :] += (h * RADAU_A[i, j]) * CmT
+            R5[:, :N, i] -= CmT
+    return Jt, Rt
