@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run bench test test-fast lint install clean mutation
+.PHONY: run bench test test-fast lint install clean mutation mutation-sample
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,15 @@ mutation: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,sweep,mutation]'
 	rm -rf mutants/tests mutants/mutmut-stats.json
 	nice -n 19 $(BIN)/mutmut run --max-children 1 $(MUTANTS)
+	$(BIN)/python tools/mutation_report.py
+
+# The same in a seeded random order (tools/mutation_sample.py): stopped early (Ctrl-C), the
+# mutants decided are a uniform random sample per module; the report gives its interval.
+SEED ?= 17
+mutation-sample: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,sweep,mutation]'
+	rm -rf mutants/tests mutants/mutmut-stats.json
+	-nice -n 19 $(BIN)/python tools/mutation_sample.py --seed $(SEED)
 	$(BIN)/python tools/mutation_report.py
 
 clean:

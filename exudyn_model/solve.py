@@ -194,6 +194,8 @@ def integrate(model: ExudynModel, t_end: float, step: float, progress: bool = Fa
     try:
         ok = mbs.SolveDynamic(ss)
     except Exception as exc:  # Exudyn raises RuntimeError on solver failure
+        if loop is not None and loop.error is not None:
+            raise loop.error from exc       # the loop's own failure (the controller's output) stopped it
         raise NumericalError(
             f"Exudyn time integration failed at t = {ts[-1]:.6g} s of {t_end:.6g} s: {exc}"
         ) from exc

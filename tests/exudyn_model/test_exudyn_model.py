@@ -386,11 +386,14 @@ def test_speed_ramp_starts_from_rest(cfg_stiff):
     assert np.all(np.isfinite(r.q))
 
 
-def test_bad_controller_output_raises(cfg_stiff):
+@pytest.mark.parametrize("volts", [np.zeros(2), np.full(3, np.nan)])
+def test_bad_controller_output_raises(cfg_stiff, volts):
+    """Two voltages for three actuators, or NaN: a numerical failure whose message names what
+    the controller returned and what was needed (not the Newton failure that follows it)."""
     from native_model.errors import NumericalError
 
-    with pytest.raises(NumericalError):
-        em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: np.zeros(2))
+    with pytest.raises(NumericalError, match=r"controller returned .* \(need 3 finite voltages\)"):
+        em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: volts)
 
 
 def test_exudyn_model_imports_only_shared_native_modules():
@@ -431,3 +434,11 @@ def test_run_to_steady_state_stops_when_the_cycle_repeats(cfg_stiff):
     assert never.cycles == pytest.approx(4.0) and len(never.cycle_changes) == 3
     with pytest.raises(InputError):
         em.simulate(c, cycles=2.0, steps_per_cycle=500, mesh=2, steady_tolerance=0.0)
+
+
+def test_a_link_without_patches_has_no_sensor_voltages(cfg):
+    """A cantilever built without its patches: the sensor voltages of three states are an
+    empty (3, 0) array (no sensor), not an error."""
+    m = em.build_cantilever(cfg, "coupler", 4, with_patches=False)
+    v = em_measure.sensor_voltages(m, np.zeros((3, m.n_coordinates)), np.zeros(3))
+    assert v.shape == (3, 0)

@@ -154,6 +154,32 @@ def test_the_loop_reuses_its_last_evaluation_only_at_the_same_time_and_state(cfg
     assert loop.calls == calls + 2
 
 
+def test_a_prepared_loop_evaluates_the_law_at_grid_and_off_grid_times(cfg, native_gains):
+    """``prepare`` tabulates the rigid parts of the native state at the run's step times, a
+    cache only: on a grid time, between two (where the rigid motion has moved by 0.3 of a
+    step: the voltages change by far more than the tolerance, so the check can fail) and after
+    the last, the loop's voltages are the law's at the post-processing's native state
+    (round-off, as above)."""
+    Fx, v2 = native_gains
+    m = em.build_linkage(cfg, "paper", 0.3, feedback=em.PeriodicStateFeedback(Fx, v2))
+    loop = m.feedback
+    step = 1e-4
+    loop.prepare(np.arange(201) * step)
+    rng = np.random.default_rng(7)
+    U, Ut = 1e-3 * rng.normal(size=m.n_coordinates), 1e-1 * rng.normal(size=m.n_coordinates)
+
+    def law_at(t):
+        th, om = m.drive(t)
+        q, qd = native_state(m, U, Ut, th, om)
+        return loop.law.voltages(t, th, np.concatenate([qd[0], q[0]]))
+
+    on, off, past = 37 * step, 37.3 * step, 201 * step        # past: one step after the grid
+    scale = np.abs(law_at(on)).max()
+    assert np.abs(law_at(off) - law_at(on)).max() > 1e-6 * scale
+    for t in (on, off, past):
+        np.testing.assert_allclose(loop.voltages_at(t, U, Ut), law_at(t), rtol=0, atol=1e-12 * scale)
+
+
 def test_native_state_map_jacobian_equals_finite_differences(cfg):
     """d[q', q]/du and d[q', q]/du' of the map from ANCF coordinates to the native elastic state
     against central differences of the map itself, at a strongly deformed state (slope vectors
@@ -218,6 +244,42 @@ def test_native_gains_reproduce_the_controller_callback(cfg, native_gains):
     law = em.PeriodicStateFeedback(Fx, v2, lim)
     x = np.concatenate([r.qdot[-1], r.q[-1]])
     np.testing.assert_allclose(law.voltages(0.0, r.crank_angle[-1], x), r.actuator_voltages[-1], atol=1e-9)
+
+
+def test_the_rigid_motion_has_no_elastic_state_at_any_crank_angle(cfg):
+    """The measured rows of the rigid motion itself (positions, slope vectors (cos a, sin a)
+    and their rates) at crank angles all round the cycle: the native elastic state is zero to
+    round-off (measured 1.5e-15 of the largest rigid velocity; tol 1e-12). The link angles pass
+    +-pi there, where the measured slope angle jumps by 2 pi and must be wrapped back."""
+    m = em.build_linkage(cfg, "paper", 0.0)
+    mp = m.dof_map
+    th = np.linspace(0.0, 2 * np.pi, 13)
+    om = np.full_like(th, 40.0)
+    pos, vel, ang, rate = mp.rigid.at(th, om)
+    assert ang.max() > np.pi or ang.min() < -np.pi
+    e = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    z = np.concatenate([pos[..., 0], pos[..., 1], e[..., 0], e[..., 1]], axis=-1)
+    zt = np.concatenate([vel[..., 0], vel[..., 1], -e[..., 1] * rate, e[..., 0] * rate], axis=-1)
+    x = mp.physical_state(z, zt, mp.rigid_state(th, om))
+    assert np.abs(x).max() <= 1e-12 * np.abs(vel).max()
+
+
+def test_a_uniform_translation_of_every_node_is_that_translation_of_every_native_point(cfg):
+    """Every ANCF node moved by (1, -2) mm, slopes unchanged, at the reference configuration:
+    the Hermite interpolation reproduces a constant, so every native translation is (1, -2) mm
+    and every rotation 0 (measured 1.7e-18 m; tol 1e-15 m)."""
+    m = em.build_linkage(cfg, "paper", 0.0)
+    mp = m.dof_map
+    d = np.array([1e-3, -2e-3])
+    u = np.zeros(m.n_coordinates)
+    for b in m.beams.values():
+        for node in b.ode2:
+            u[node[0]], u[node[1]] = d
+    th, _ = m.drive(0.0)
+    q, qd = mp.state(u[mp.cols], np.zeros(mp.cols.size), th, 0.0)
+    want = np.where(mp.component == 0, d[0], np.where(mp.component == 1, d[1], 0.0))
+    np.testing.assert_allclose(q[0], want, rtol=0, atol=1e-15)
+    assert np.abs(qd).max() == 0.0
 
 
 def test_native_state_map_is_the_one_post_processing_uses(cfg):

@@ -222,3 +222,25 @@ def test_modal_damping_series_equals_the_eigen_decomposition(paper_cfg):
     assert np.abs(C - ref.C - ratio * direct).max() <= MODAL_DAMPING_RTOL * ratio * scale
     coarse, _ = PeriodicSeries.interpolate(_modal_damping_at(model, np.arange(17) * 2 * np.pi / 17))
     assert np.abs(PeriodicSeries(coarse, 0.0)(th) - direct).max() > 100 * MODAL_DAMPING_RTOL * scale
+
+
+def test_trigonometric_interpolant_of_a_trigonometric_polynomial_is_the_polynomial():
+    """``PeriodicSeries.interpolate`` of a matrix function that is a trigonometric polynomial of
+    degree H, sampled at 2H + 1 angles, returns its coefficients ``[a_0, a_1 .. a_H, b_1 .. b_H]``
+    and H, and the series equals the function at any angle (round-off: measured 5.8e-16 of the
+    largest coefficient, tol 1e-13)."""
+    from native_model.assembly import PeriodicSeries
+    rng = np.random.default_rng(11)
+    H = 3
+    coef = rng.normal(size=(2 * H + 1, 2, 3))
+    h = np.arange(1, H + 1)
+
+    def f(th):
+        return (coef[0] + np.einsum("nh,hij->nij", np.cos(np.outer(th, h)), coef[1:H + 1])
+                + np.einsum("nh,hij->nij", np.sin(np.outer(th, h)), coef[H + 1:]))
+    n = 2 * H + 1
+    got, degree = PeriodicSeries.interpolate(f(np.arange(n) * 2 * np.pi / n))
+    assert degree == H
+    np.testing.assert_allclose(got, coef, rtol=0, atol=1e-13 * np.abs(coef).max())
+    th = rng.uniform(-4.0, 10.0, 9)
+    np.testing.assert_allclose(PeriodicSeries(got, 0.0)(th), f(th), rtol=0, atol=1e-13 * np.abs(coef).max())

@@ -29,6 +29,15 @@ def test_a_target_below_the_open_loop_damping_is_refused_with_exactly_the_contro
     assert check_target_damping(cm, 2, 0.06) is None
 
 
+@pytest.mark.parametrize("zetas, mode", [([0.05, 0.03], 1), ([0.03, 0.05], 2)])
+def test_the_refusal_names_the_controlled_mode_with_the_largest_open_loop_damping(zetas, mode):
+    """The message names the mode (1-based, pairs counted once) whose open-loop ratio is the
+    largest, and that ratio: the mode at 10 rad/s is mode 1, the one at 20 rad/s mode 2."""
+    cm = complex_modes(_two_dof(zetas), track=False)
+    with pytest.raises(InputError, match=rf"controlled mode {mode} \(up to 0\.05\)"):
+        check_target_damping(cm, 2, 0.01)
+
+
 def test_an_overdamped_controlled_mode_is_left_to_the_design():
     """The second mode overdamped (ratio 2: two real eigenvalues): fewer pairs than controlled
     modes, which the design reports; the damping check does not judge real eigenvalues (whose

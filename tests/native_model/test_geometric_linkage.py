@@ -51,13 +51,15 @@ def _mid(model, q, S):
     return np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), q)
 
 
-@pytest.mark.slow
 def test_dynamic_fixed_point_is_the_model_with_its_own_strains(paper_cfg):
     """The dynamic steady cycle (lagged-force iteration on the quasi-static propagators)
     against the direct construction: propagators rebuilt with the converged strain table.
     Both discretise the same model with O(dt^2) errors of their own (force held at
     subinterval mid values vs matrices at mid strains): the difference must fall at rate 2
-    under S -> 2S (measured 2.03) and be below 1.2e-3 of the peak at S = 360 (measured 9.8e-4)."""
+    under S -> 2S (measured 2.03) and be below 1.2e-3 of the peak at S = 360 (measured 9.8e-4).
+    The held force's mid angles shifted by one subinterval either way (an O(dt) error) give
+    2.8e-3 and 3.8e-3 at S = 360. About 4 s, so not marked slow (it is in the mutation test
+    selection)."""
     cfg = _cfg(paper_cfg, "dynamic")
     model = build_model(cfg)
     diffs = []

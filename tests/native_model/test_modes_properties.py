@@ -154,15 +154,18 @@ def test_tracking_follows_each_mode_through_eigenvalue_crossings():
     """DOF 0's frequency rises through those of DOFs 1 and 2. Sorted by frequency alone the
     modes would swap at each crossing; tracked (MAC of the shapes) mode r keeps its shape e_r
     at every angle and its eigenvalue follows that DOF's analytic |lambda| = sqrt(k_r) (measured
-    6e-16 relative, shapes 2e-16; tol 1e-13). Dense tracking and continuation alike."""
+    6e-16 relative, shapes 2e-16; tol 1e-13). Dense tracking and continuation alike; with one
+    mode continued, the anchors past the first crossing start from another mode (the lowest),
+    so the chains from there are re-run from the arriving mode (``restarted``)."""
     k0 = np.linspace(0.5, 3.6, 32) * 1e4                 # through 2e4 and 3e4, never equal
     sys_ = _crossing_system(k0)
     N = 8
     want_w = np.sqrt(np.stack([k0, np.full_like(k0, 2e4), np.full_like(k0, 3e4)], axis=1))
     dense = complex_modes(sys_)
     cont, rep = continued_modes(sys_, 2, anchor_every=8)
-    assert not rep.dense
-    for cm, r in ((dense, 3), (cont, 2)):
+    one, rep1 = continued_modes(sys_, 1, anchor_every=8)
+    assert not rep.dense and not rep1.dense and len(rep1.restarted) > 0
+    for cm, r in ((dense, 3), (cont, 2), (one, 1)):
         shapes = np.abs(cm.X[:, N:, 0:2 * r:2])
         np.testing.assert_allclose(shapes, np.tile(np.eye(N)[:, :r], (len(k0), 1, 1)), rtol=0, atol=1e-13)
         np.testing.assert_allclose(np.abs(cm.lam[:, 0:2 * r:2]), want_w[:, :r], rtol=1e-13, atol=0)
@@ -194,13 +197,16 @@ def test_first_order_matrices_are_eq_20(paper_model, paper_cfg):
     np.testing.assert_allclose(S[0] @ xs, s.D_s[0] @ xs[N:], rtol=1e-14, atol=0)
 
 
-def test_a_slow_mode_is_an_underdamped_pair_like_any_other():
-    """A mode of 0.1 rad/s (|Im lambda| < 1) is a conjugate pair, sorted first, with the
-    analytic eigenvalue of a damped oscillator: lambda = -zeta w +- i w sqrt(1 - zeta^2),
-    zeta = 1e-5 w (C = 2e-5 K) (measured 2e-16 relative; tol 1e-12)."""
-    sys_ = _crossing_system(np.array([0.01]))
+@pytest.mark.parametrize("k0", [0.01, 1e-10])
+def test_a_slow_mode_is_an_underdamped_pair_like_any_other(k0):
+    """A mode of 0.1 rad/s (|Im lambda| < 1) or 1e-5 rad/s is a conjugate pair, sorted first,
+    with the analytic eigenvalue of a damped oscillator: lambda = -zeta w +- i w sqrt(1 - zeta^2),
+    zeta = 1e-5 w (C = 2e-5 K) (measured 2e-16 relative; tol 1e-12). Real or pair is decided by
+    |Im lambda| against a fraction of |lambda| (the damping ratio), whatever the time unit: a
+    threshold not proportional to |lambda| (REAL_TOL / |lambda|) calls the 1e-5 rad/s pair real."""
+    sys_ = _crossing_system(np.array([k0]))
     cm = complex_modes(sys_, track=False)
-    w = np.sqrt(np.array([0.01, 2e4, 3e4, 5e4, 8e4, 13e4, 21e4, 34e4]))
+    w = np.sqrt(np.array([k0, 2e4, 3e4, 5e4, 8e4, 13e4, 21e4, 34e4]))
     zeta = 1e-5 * w
     want = -zeta * w + 1j * w * np.sqrt(1 - zeta**2)
     assert cm.n_pairs[0] == 8
@@ -341,3 +347,18 @@ def test_a_junction_agrees_only_when_eigenvalues_and_shapes_both_agree():
     bent = phi[order].copy()
     bent[0] = _unit(bent[0] + 0.1 * phi[order][1])
     assert _agrees((lam, phi), lam[order], bent) is None
+
+
+def test_modal_sensor_matrix_is_the_output_operator_on_each_mode(paper_model, paper_cfg):
+    """``H`` (n, n_s, 2N) of eq. (25): column r is the sensor voltages of the state on mode r,
+    i.e. the model's sensor output operator (``simulation.sensor_voltage_operator``, D_s q) on
+    the mode's displacement part (measured 1.1e-16 of the largest entry, round-off; tol 1e-13).
+    The modes are complex and not symmetric in any sense the product could hide."""
+    from native_model.simulation import sensor_voltage_operator
+    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed)
+    cm = complex_modes(s)
+    N = paper_model.n_dof
+    want = np.einsum("nsj,njr->nsr", sensor_voltage_operator(paper_model, ANG), cm.X[:, N:, :])
+    scale = np.abs(want).max()
+    assert scale > 0
+    np.testing.assert_allclose(cm.H, want, rtol=0, atol=1e-13 * scale)
