@@ -970,29 +970,39 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     m = min(max_dim, n)
     V = np.zeros((m + 1, n))
     H = np.zeros((m + 1, m))
+    R = np.zeros((m + 1, m))                    # I - H, rotated to upper triangular (Givens)
+    rot = np.zeros((m, 2))
+    g = np.zeros(m + 1)                         # beta e_1, rotated alike
+    g[0] = beta
     V[0] = yp / beta
     res = 1.0
     for j in range(m):
         w = apply_Phi(V[j])
-        for _ in range(2):                      # modified Gram-Schmidt, twice (re-orthogonalised)
-            for i in range(j + 1):
-                c = V[i] @ w
-                H[i, j] += c
-                w -= c * V[i]
+        for _ in range(2):                      # classical Gram-Schmidt, twice (re-orthogonalised)
+            c = V[:j + 1] @ w
+            H[:j + 1, j] += c
+            w -= c @ V[:j + 1]
         H[j + 1, j] = np.linalg.norm(w)
-        G = np.eye(j + 2, j + 1) - H[:j + 2, :j + 1]
-        rhs = np.zeros(j + 2)
-        rhs[0] = beta
-        y, *_ = np.linalg.lstsq(G, rhs, rcond=None)
-        res = np.linalg.norm(rhs - G @ y) / beta
-        ritz, s = np.linalg.eig(H[:j + 1, :j + 1])
-        top = np.argmax(np.abs(ritz))
-        converged = H[j + 1, j] * abs(s[j, top]) <= RITZ_RTOL * abs(ritz[top])      # |s| = 1 (eig)
-        if (res <= rtol and converged) or H[j + 1, j] <= 1e-14 * beta:
-            return V[:j + 1].T @ y, ritz, j + 1
+        r = -H[:j + 2, j]
+        r[j] += 1.0
+        for i in range(j):                      # the earlier rotations on the new column
+            r[i], r[i + 1] = rot[i, 0] * r[i] + rot[i, 1] * r[i + 1], rot[i, 0] * r[i + 1] - rot[i, 1] * r[i]
+        rot[j] = r[j:j + 2] / np.hypot(r[j], r[j + 1])
+        r[j], r[j + 1] = np.hypot(r[j], r[j + 1]), 0.0
+        R[:j + 2, j] = r
+        g[j], g[j + 1] = rot[j, 0] * g[j], -rot[j, 1] * g[j]
+        res = abs(g[j + 1]) / beta              # the GMRES residual, relative
+        invariant, last = H[j + 1, j] <= 1e-14 * beta, j == m - 1
+        if res <= rtol or invariant or last:    # the Ritz values only once they can end it
+            ritz, s = np.linalg.eig(H[:j + 1, :j + 1])
+            top = np.argmax(np.abs(ritz))
+            converged = H[j + 1, j] * abs(s[j, top]) <= RITZ_RTOL * abs(ritz[top])      # |s| = 1 (eig)
+            if invariant or (res <= rtol and (converged or last)):
+                y = scipy.linalg.solve_triangular(R[:j + 1, :j + 1], g[:j + 1])
+                return V[:j + 1].T @ y, ritz, j + 1
+            if last:
+                break
         V[j + 1] = w / H[j + 1, j]
-    if res <= rtol:
-        return V[:m].T @ y, ritz, m
     raise NumericalError(f"periodic solve (GMRES) did not converge: relative residual {res:.2e} "
                          f"after {m} cycles")
 
