@@ -73,6 +73,12 @@ def test_periodic_law_holds_its_gain_set_and_clips():
         em.PeriodicStateFeedback(gains, offsets[:, :1])
     with pytest.raises(InputError):
         em.PeriodicStateFeedback(gains, offsets, limit=0.0)
+    assert em.PeriodicStateFeedback(gains, offsets, limit=0.5).limit == 0.5   # any positive limit
+    bad = offsets.copy()
+    bad[2, 1] = np.nan
+    for g, o in ((gains, bad), (np.where(gains == 5.0, np.inf, gains), offsets)):
+        with pytest.raises(InputError, match="finite"):     # either one not finite
+            em.PeriodicStateFeedback(g, o)
 
 
 def test_rigid_motion_matches_the_four_bar_kinematics(cfg):

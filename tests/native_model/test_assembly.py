@@ -244,3 +244,15 @@ def test_trigonometric_interpolant_of_a_trigonometric_polynomial_is_the_polynomi
     np.testing.assert_allclose(got, coef, rtol=0, atol=1e-13 * np.abs(coef).max())
     th = rng.uniform(-4.0, 10.0, 9)
     np.testing.assert_allclose(PeriodicSeries(got, 0.0)(th), f(th), rtol=0, atol=1e-13 * np.abs(coef).max())
+
+
+def test_modal_damping_series_doubles_its_harmonics_once(paper_cfg, monkeypatch):
+    """Starting from 24 harmonics (measured error above MODAL_DAMPING_RTOL) the series doubles
+    them once: 48 harmonics, 97 coefficients, error 1.3e-13 (measured) within the tolerance;
+    starting from 16, 32 still miss it and the direct eigen-decomposition is used (None)."""
+    import native_model.assembly as asm
+    monkeypatch.setattr(asm, "MODAL_DAMPING_HARMONICS", 24)
+    series = asm.modal_damping_series(build_model(paper_cfg))
+    assert series.coefficients.shape[0] == 2 * 48 + 1 and series.error <= asm.MODAL_DAMPING_RTOL
+    monkeypatch.setattr(asm, "MODAL_DAMPING_HARMONICS", 16)
+    assert asm.modal_damping_series(build_model(paper_cfg)) is None

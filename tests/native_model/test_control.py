@@ -160,3 +160,18 @@ def test_imaginary_parts_are_judged_relative_to_the_size():
     for scale in (1e-6, 1.0, 1e6):
         with pytest.raises(NumericalError, match="not real"):
             real_part_checked(scale * np.array([1.0 + 1e-6j, 0.5]), "gain")
+
+
+def test_design_at_retains_the_configured_number_of_modes_by_default(paper_cfg):
+    """``design_at`` without `retained` keeps ``control.retained_modes`` pairs (its documented
+    default): the same modes and gains as asking for that number explicitly, and as many pairs
+    as configured, at every midpoint."""
+    from native_model.control import design_at, subinterval_midpoints
+    model = build_model(paper_cfg)
+    sys_ = assemble(model, subinterval_midpoints(6), paper_cfg.operation.crank_speed)
+    nr = paper_cfg.control.retained_modes
+    cm, ctrl = design_at(sys_, paper_cfg.control)
+    cm_n, ctrl_n = design_at(sys_, paper_cfg.control, nr)
+    assert cm.lam.shape == (6, 2 * nr)
+    np.testing.assert_array_equal(cm.lam, cm_n.lam)
+    np.testing.assert_array_equal(ctrl.Fx, ctrl_n.Fx)

@@ -300,3 +300,21 @@ def test_fixed_point_is_the_model_with_its_own_strains_at_one_step_size(model, s
     direct = steady_state(precompute(gs.with_strains(model, steady.strains), Propagation.of(model.cfg, S, scheme="paper")))
     qa, qb = steady.result.response.q, direct.response.q
     assert np.abs(qa - qb).max() <= 8e-3 * np.abs(qb).max()
+
+
+def test_a_periodic_strain_table_repeats_every_cycle_and_interpolates_linearly():
+    """A periodic table of two elements at 4 angles: at any angle plus or minus whole cycles it
+    gives the same strains, midway between two tabulated angles their mean, and between the
+    last angle and 2 pi it interpolates towards the first entry (the cycle closes); a
+    non-periodic table does not wrap (clamped at its ends)."""
+    ang = np.arange(4) * np.pi / 2
+    eps = np.array([[1.0, -1.0], [3.0, 0.0], [2.0, 4.0], [0.0, 2.0]])
+    table = gs.StrainTable(ang, eps)
+    th = np.array([0.3, np.pi / 4, 1.75 * np.pi])
+    base = table(gs._Angles(th))
+    for k in (-2, -1, 1, 2):
+        np.testing.assert_allclose(table(gs._Angles(th + 2 * np.pi * k)), base, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(base[1], 0.5 * (eps[0] + eps[1]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(base[2], 0.5 * (eps[3] + eps[0]), rtol=0, atol=1e-15)
+    once = gs.StrainTable(ang, eps, periodic=False)
+    np.testing.assert_array_equal(once(gs._Angles(np.array([-1.0, 2 * np.pi]))), eps[[0, -1]])
