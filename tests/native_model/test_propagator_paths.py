@@ -3,14 +3,18 @@ maps of several steps (``steps_per_subinterval`` > 1, boundaries on the samples)
 same Radau steps as the banded factored ones; a closed loop with zero gains is the open loop,
 extra stage loads included; a saturated constant law holds the clipped voltage."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from native_model.assembly import build_model
 from native_model.simulation import (
+    DesignedControl,
     FactoredClosedLoop,
     FactoredOpenLoop,
     GivenGains,
+    MapClosedLoop,
     MapOpenLoop,
     Propagation,
     march,
@@ -86,3 +90,25 @@ def test_zero_gain_loop_is_the_open_loop_and_saturation_holds_the_clipped_law(mo
     assert np.max(np.abs(held.q - ref.q)) > 1e-5 * peak
     # the loads matter: without them the response is another
     assert np.max(np.abs(march(open_, 1).q - ref.q)) > 1e-3 * peak
+
+
+def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(model, paper_cfg):
+    """20 subintervals of one Radau step, 1-degree samples: 18 samples inside every step, taken
+    from the collocation polynomial through the step's stage states. The designed closed loop
+    as explicit step maps (closed-loop stage maps) and the same gains given to the banded
+    factored steps (the law at every stage in Woodbury form) are the same discrete solution at
+    every sample (stiffness damping 0.01, below the target 0.03 of the controlled modes),
+    unsaturated and saturated at 50 V (the clipped voltage held, open-loop stage
+    maps; 99.7 % of the samples saturated): measured 1.3e-11 of the peak (the stiff stage
+    solves' round-off); tol 1e-9."""
+    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg)), damping_ratio=0.01)
+    maps = precompute(model, st)
+    assert isinstance(maps, MapClosedLoop) and maps.sample_step is not None
+    fact = precompute(model, replace(st, control=GivenGains(maps.Fy, maps.v2)))
+    assert isinstance(fact, FactoredClosedLoop)
+    for limit in (None, 50.0):
+        a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
+        np.testing.assert_array_equal(a.saturated, b.saturated)
+        for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
+            assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
+    assert 0 < np.mean(a.saturated) < 1
