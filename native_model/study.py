@@ -137,11 +137,12 @@ AUTO_MAX_DOUBLINGS = 3
 #: estimate meets the tolerance). The voltage jumps of the held law at the subinterval
 #: boundaries (gains, saturated voltages) drive the modes near the subinterval rate (S = 360
 #: at 398 rpm: 2388 Hz, modes 12/13) near resonance, which one or two steps per subinterval
-#: do not resolve: on the paper example 2 against 1 gives 3.2e-3, 4 against 2 1.7e-3, 8
-#: against 4 6.2e-4 (the estimate meets 1e-3 there; 16 against 8: 8.7e-5).
-AUTO_FIRST_CONTROLLED_STEPS = 4
-#: Most doublings of the controlled case's steps per gain subinterval (4, 8, 16).
-AUTO_MAX_CONTROLLED_DOUBLINGS = 2
+#: do not resolve: on the paper example 2 against 1 gives 3.2e-3, 4 against 2 1.7e-3, 6
+#: against 3 6.7e-4 (the estimate meets 1e-3 there, bounding the 6-step error 2.4e-4 against
+#: 16 steps; 8 against 4 would give 6.2e-4 at a third more steps).
+AUTO_FIRST_CONTROLLED_STEPS = 3
+#: Most doublings of the controlled case's steps per gain subinterval (3, 6, 12, 24).
+AUTO_MAX_CONTROLLED_DOUBLINGS = 3
 
 
 @dataclass(frozen=True)
@@ -243,7 +244,7 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     """Run a case at two step sizes (half and full): ``(fine run, estimate)``.
 
     Adaptive (Radau, full path, no given `subintervals`): the steps are doubled until the
-    transient's estimate meets `tolerance` (controlled: steps per gain subinterval 4, 8, 16;
+    transient's estimate meets `tolerance` (controlled: steps per gain subinterval 3, 6, 12, 24;
     the gains are designed once); the steady cycles are solved for the last two. Given
     `subintervals`: the uncontrolled steps are ``S/2`` and ``S``, the controlled steps per
     gain subinterval 1 and 2.
@@ -295,7 +296,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     cycles, subintervals : int or None
         Defaults from ``cfg.simulation``. With the Radau scheme and no `subintervals`, the
         uncontrolled steps per cycle (from 90) and the controlled steps per gain subinterval
-        (from 4) are doubled until the estimate meets `tolerance`; with `subintervals` given
+        (from 3) are doubled until the estimate meets `tolerance`; with `subintervals` given
         the uncontrolled steps are ``subintervals/2`` and ``subintervals``, the controlled
         steps per gain subinterval 1 and 2.
     path : {"full", "modal"}

@@ -273,7 +273,7 @@ def test_subinterval_maps_are_the_products_of_the_step_maps(paper_cfg, damping):
     Radau steps' maps, formed batch by batch from the stage systems assembled straight from the
     model's linear combinations (:mod:`native_model.stage_systems`): equal to the step-by-step
     products of :func:`radau_maps` on the assembled matrices to 1e-10 (round-off of the stiff
-    stage systems; measured 1e-11), for each damping model (the dense modal damping is added
+    stage systems; measured 4e-11), for each damping model (the dense modal damping is added
     to the blocks separately). The check fails pieces that start one step late (load part off
     by 9 %)."""
     from native_model.collocation import closed_loop_maps
