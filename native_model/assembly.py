@@ -387,18 +387,27 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
 
 
 def modal_damping_at(model: LinkageModel, crank_angle: np.ndarray, co: dict, ratio: float,
-                     M: np.ndarray | None = None, Kst: np.ndarray | None = None) -> np.ndarray:
+                     M: np.ndarray | None = None, Kst: np.ndarray | None = None,
+                     transposed: bool = False) -> np.ndarray:
     """The modal damping matrices (n, N, N) of `ratio` at `crank_angle`: from the model's
     Fourier series (:func:`modal_damping_series`), or where it has none by eigen-decomposition
     of ``M``, ``K_structural`` (formed from the coefficients `co` of
-    :meth:`Structure.coefficients` unless given)."""
+    :meth:`Structure.coefficients` unless given). ``transposed``: their transposes
+    (``out[n, b, a] = C[n, a, b]``), from the series of the transposed coefficients."""
     series = modal_damping_series(model)
     if series is not None:
+        if transposed:
+            key = ("modal_damping_series_T", id(series))
+            if key not in model.cache:
+                model.cache[key] = (series, PeriodicSeries(
+                    np.ascontiguousarray(np.swapaxes(series.coefficients, 1, 2)), series.error))
+            series = model.cache[key][1]
         return ratio * series(crank_angle)
     st = model.structure
     M = st.matrix.dense(co["M"]) if M is None else M
     Kst = st.matrix.dense(co["K_structural"]) if Kst is None else Kst
-    return modal_damping_matrix(M, Kst, ratio)
+    C = modal_damping_matrix(M, Kst, ratio)
+    return np.ascontiguousarray(np.swapaxes(C, 1, 2)) if transposed else C
 
 
 def modal_damping_matrix(M: np.ndarray, K: np.ndarray, ratio: float) -> np.ndarray:

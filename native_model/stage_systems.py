@@ -30,18 +30,23 @@ def stage_system_columns(N: int, n_a: int) -> int:
     return 2 * N + 1 + 3 * n_a
 
 
-def _scatter_positions(model: LinkageModel) -> np.ndarray:
-    """Flat positions (15 nnz,) in a step's ``[J^T | R^T]`` buffer of the pattern entries of
-    the nine ``J`` blocks (i, j) and the six sparse right-hand-side blocks (q' and q columns of
-    each stage)."""
+def _layout(model: LinkageModel) -> tuple:
+    """``(basis, positions)``, formed once per structure: the constant arrays' pattern values as
+    a dense (n_terms, nnz) matrix (one matrix product gives every block's values: the sparse
+    product costs more per step at this size), and the flat positions (15 nnz,) in a step's
+    ``[J^T | R^T]`` buffer of the pattern entries of the nine ``J`` blocks (i, j) and the six
+    sparse right-hand-side blocks (q' and q columns of each stage)."""
     lc = model.structure.matrix
-    N = model.n_dof
-    n3 = 3 * N
-    r = np.repeat(np.arange(N), np.diff(lc.indptr))        # entry (r, c) of an N x N block
-    c = np.asarray(lc.indices)
-    J = [(j * N + c) * n3 + i * N + r for i in range(3) for j in range(3)]      # Jt[(j, c), (i, r)]
-    R = [n3 * n3 + (part * N + c) * n3 + i * N + r for part in (0, 1) for i in range(3)]   # Rt[col, (i, r)]
-    return np.concatenate(J + R)
+    key = ("stage_system_layout", id(lc))
+    if key not in model.cache:
+        N = model.n_dof
+        n3 = 3 * N
+        r = np.repeat(np.arange(N), np.diff(lc.indptr))    # entry (r, c) of an N x N block
+        c = np.asarray(lc.indices)
+        J = [(j * N + c) * n3 + i * N + r for i in range(3) for j in range(3)]      # Jt[(j, c), (i, r)]
+        R = [n3 * n3 + (part * N + c) * n3 + i * N + r for part in (0, 1) for i in range(3)]   # Rt[col, (i, r)]
+        model.cache[key] = (lc, (np.ascontiguousarray(lc.basis.toarray().T), np.concatenate(J + R)))
+    return model.cache[key][1]                              # the lincomb is kept so that its id stays unique
 
 
 def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: float,
@@ -75,32 +80,45 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     mo = st.motion(model.fourbar, angles.ravel(), omega)
     co = st.coefficients(mo, beta)
     nt = st.matrix.n_terms
-    # the sparse blocks' coefficients: J_ij = sum_t W_ijt {M, C, K}_i, then -(C_i + h c_i K_i), -K_i
-    mck = np.stack([co["M"], co["C"], co["K"]], axis=1).reshape(S, 3, 3, nt)    # (step, stage i, M/C/K, term)
-    W = np.stack([np.eye(3), h * RADAU_A, h * h * _A2], axis=-1)
-    sets = np.empty((S, 15, nt))
-    sets[:, :9] = (W @ mck).reshape(S, 9, nt)
-    sets[:, 9:12] = -(mck[:, :, 1] + h * RADAU_C[None, :, None] * mck[:, :, 2])
-    sets[:, 12:] = -mck[:, :, 2]
-    if not (np.all(np.isfinite(sets)) and np.all(np.isfinite(co["P"])) and np.all(np.isfinite(co["D_a"]))):
+    if not all(np.all(np.isfinite(co[k])) for k in ("M", "C", "K", "P", "D_a")):
         raise NumericalError("assembled stage matrices have non-finite entries")
-    vals = st.matrix.values(sets.reshape(S * 15, nt)).reshape(S, -1)
+    # values of M, C, K at every stage (one product with the constant arrays), then of the
+    # sparse blocks: J_ij = sum_t W_ijt {M, C, K}_i, -(C_i + h c_i K_i), -K_i
+    basis, pos = _layout(model)
+    mck = (np.stack([co["M"], co["C"], co["K"]], axis=1).reshape(S * 9, nt) @ basis).reshape(S, 3, 3, -1)
+    vals = np.empty((S, 15, mck.shape[-1]))
+    for i in range(3):
+        for j in range(3):
+            v = vals[:, 3 * i + j]
+            np.multiply(mck[:, i, 1], h * RADAU_A[i, j], out=v)
+            v += (h * h * _A2[i, j]) * mck[:, i, 2]
+            if i == j:
+                v += mck[:, i, 0]
+        np.multiply(mck[:, i, 2], -h * RADAU_C[i], out=vals[:, 9 + i])
+        vals[:, 9 + i] -= mck[:, i, 1]
+        np.negative(mck[:, i, 2], out=vals[:, 12 + i])
+    vals = vals.reshape(S, -1)
     buf = np.empty((S, n3 * (n3 + ncol))) if work is None else work[:S]
-    buf.fill(0.0)
-    buf[:, _scatter_positions(model)] = vals
     Jt = buf[:, :n3 * n3].reshape(S, n3, n3)
     Rt = buf[:, n3 * n3:].reshape(S, ncol, n3)
     R5 = Rt.reshape(S, ncol, 3, N)                            # R5[s, col, i, a] = R[s, (i, a), col]
+    if damping == "modal":                                    # dense: written over all of J and the q' columns
+        CmT = modal_damping_at(model, mo.crank_angle, co, 1.0, transposed=True).reshape(S, 3, N, N)
+        J5 = Jt.reshape(S, 3, N, 3, N)                        # J5[s, j, b, i, a] = J[s, (i, a), (j, b)]
+        for i in range(3):                                    # J_ij = h A_ij C_i + ...; the q' columns -C_i + ...
+            for j in range(3):
+                np.multiply(CmT[:, i], ratio * h * RADAU_A[i, j], out=J5[:, j, :, i, :])
+            np.multiply(CmT[:, i], -ratio, out=R5[:, :N, i])
+        R5[:, N:] = 0.0
+        for s in range(S):                                    # (a flat index per step: the fastest scatter)
+            row = buf[s]
+            row[pos] += vals[s]
+    else:
+        buf.fill(0.0)
+        for s in range(S):
+            buf[s, pos] = vals[s]
     R5[:, 2 * N] = st.load.dense(co["P"])[..., 0].reshape(S, 3, N)
     Ba = st.actuator.dense(co["D_a"]).reshape(S, 3, N, na)
     for i in range(3):                                        # the input of each stage alone: B = -D_a
         R5[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = -Ba[:, i].transpose(0, 2, 1)
-    if damping == "modal":
-        Cm = modal_damping_at(model, mo.crank_angle, co, ratio).reshape(S, 3, N, N)
-        J5 = Jt.reshape(S, 3, N, 3, N)                        # J5[s, j, b, i, a] = J[s, (i, a), (j, b)]
-        for i in range(3):                                    # J_ij += h A_ij C_i; the q' columns -= C_i
-            CmT = Cm[:, i].transpose(0, 2, 1)
-            for j in range(3):
-                J5[:, j, :, i, :] += (h * RADAU_A[i, j]) * CmT
-            R5[:, :N, i] -= CmT
     return Jt, Rt
