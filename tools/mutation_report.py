@@ -13,7 +13,10 @@ A timeout is mutmut's CPU-time limit, a multiple (``timeout_multiplier``) of the
 durations of the covering tests; those leave out shared fixtures built earlier in the recording
 session, so a timeout may only mean that the mutant's run rebuilt them: undecided, hence both
 rates (the second an upper bound).
-Survivors that are not listed as equivalent are printed: each needs a test or a reason.
+Survivors that are not listed as equivalent are printed: each needs a test or a reason. So are
+listed names that match no mutant of a mutated module: mutmut numbers the mutants of a function
+in order, so an entry of a function that has changed since it was reviewed may name another
+mutation, or none (check each entry's mutation against its reason when its function changes).
 
 If ``tools/mutation_sample.py`` ran (``mutants/sample-order.json``: its seeded random order of
 the mutants that were undecided when it started), a module's mutants fall in two strata: the
@@ -143,6 +146,11 @@ def main(argv=None) -> int:
     for r in rows:
         for name in r["open"]:
             print(f"not killed, not listed as equivalent: {name}")
+    known = {k for codes in module_results(root, cfg["only_mutate"]).values() for k in codes}
+    mutated = tuple(m[:-3].replace("/", ".") + "." for m in cfg["only_mutate"])
+    for name in equivalent:
+        if name.startswith(mutated) and name not in known:
+            print(f"listed as equivalent, no such mutant (the function changed?): {name}")
     return 0
 
 

@@ -442,3 +442,14 @@ def test_a_link_without_patches_has_no_sensor_voltages(cfg):
     m = em.build_cantilever(cfg, "coupler", 4, with_patches=False)
     v = em_measure.sensor_voltages(m, np.zeros((3, m.n_coordinates)), np.zeros(3))
     assert v.shape == (3, 0)
+
+
+def test_wrap_angle_maps_every_angle_into_minus_pi_to_pi():
+    """``wrap_angle`` (the sensor voltages' slope differences) returns the angle in [-pi, pi)
+    that differs from its argument by whole turns."""
+    a = np.array([0.0, 1.0, np.pi, 1.5 * np.pi, -1.5 * np.pi, 7.0, -7.0, 20.0])
+    w = em_measure.wrap_angle(a)
+    assert np.all((w >= -np.pi) & (w < np.pi))
+    turns = (a - w) / (2 * np.pi)
+    np.testing.assert_allclose(turns, np.round(turns), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(w[:5], [0.0, 1.0, -np.pi, -0.5 * np.pi, 0.5 * np.pi], rtol=0, atol=1e-15)

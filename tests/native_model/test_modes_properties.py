@@ -362,3 +362,15 @@ def test_modal_sensor_matrix_is_the_output_operator_on_each_mode(paper_model, pa
     scale = np.abs(want).max()
     assert scale > 0
     np.testing.assert_allclose(cm.H, want, rtol=0, atol=1e-13 * scale)
+
+
+def test_more_pairs_than_the_continuation_takes_are_the_dense_modes():
+    """Asked for more than N // CONTINUE_FRACTION pairs (3 of the 8-DOF system's 8), the whole
+    problem goes to complex_modes: its tracked modes exactly, reported as dense, with no
+    fallback angle and no restarted chain."""
+    k0 = np.linspace(0.5, 3.6, 12) * 1e4
+    sys_ = _crossing_system(k0)
+    cm, rep = continued_modes(sys_, 3, anchor_every=4)
+    dense = complex_modes(sys_)
+    assert rep.dense and rep.fallbacks == () and rep.restarted == ()
+    np.testing.assert_array_equal(cm.lam, dense.lam)
