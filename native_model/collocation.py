@@ -106,6 +106,12 @@ def radau_maps(M, C, K, F, B, h: float) -> StepMaps:
     for s0 in range(0, S, MAPS_CHUNK):
         k = slice(s0, min(S, s0 + MAPS_CHUNK))
         _stage_maps(M[k], C[k], K[k], F[k], B[k], h, maps[k])
+    return step_maps(maps, na)
+
+
+def step_maps(maps: np.ndarray, na: int) -> StepMaps:
+    """:class:`StepMaps` (views) of the stage states' maps ``maps`` (S, 3, 2N, 2N + 1 + 3 n_a)."""
+    S, _, n2, _ = maps.shape
     U = maps[..., n2 + 1:].reshape(S, 3, n2, 3, na)
     G = U[..., 0, :] + U[..., 1, :] + U[..., 2, :]     # v held: the same input at every stage
     return StepMaps(maps[:, 2, :, :n2], maps[:, 2, :, n2], G[:, 2],
@@ -133,9 +139,18 @@ def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
     for i in range(3):                                 # the input of each stage alone
         Rt[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = B[:, i].transpose(0, 2, 1)
     solve_stage_systems(Jt.reshape(S, n3, n3), Rt.reshape(S, ncol, n3))
-    # a = X[..., :2N] x + X[..., 2N] + X[..., 2N+1:] u (X^T in Rt).  Stage i state (P_i, Q_i) = E_i x + ...
-    out[:, :, :N] = (h * RADAU_A @ Rt).transpose(0, 2, 3, 1)
-    out[:, :, N:] = (h * h * _A2 @ Rt).transpose(0, 2, 3, 1)
+    stage_state_maps(Rt.reshape(S, ncol, n3), h, out)
+
+
+def stage_state_maps(Xt: np.ndarray, h: float, out: np.ndarray) -> None:
+    """The stage states' maps ``out`` (S, 3, 2N, ncol) from the solved stage systems ``Xt``
+    (S, ncol, 3N: the stage accelerations' maps, transposed, as :func:`solve_stage_systems`
+    leaves them): ``P_i = p + h sum_j A_ij a_j``, ``Q_i = q + h c_i p + h^2 sum_j (A^2)_ij a_j``."""
+    S, ncol, n3 = Xt.shape
+    N = n3 // 3
+    X5 = Xt.reshape(S, ncol, 3, N)
+    out[:, :, :N] = (h * RADAU_A @ X5).transpose(0, 2, 3, 1)
+    out[:, :, N:] = (h * h * _A2 @ X5).transpose(0, 2, 3, 1)
     i = np.arange(N)
     out[:, :, i, i] += 1.0
     out[:, :, N + i, N + i] += 1.0

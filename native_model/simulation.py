@@ -59,12 +59,12 @@ from native_model.collocation import (
     StateFeedback,
     closed_loop_maps,
     lagrange_weights,
-    radau_maps,
 )
 from native_model.control import ModalController, design_at, subinterval_midpoints
 from native_model.errors import InputError, NumericalError
 from native_model.modes import ComplexModes, continued_modes, state_space
 from native_model.parameters import Config
+from native_model.stage_systems import model_step_maps
 from native_model.subinterval_maps import pieces_per_subinterval, subinterval_maps
 
 
@@ -663,7 +663,7 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
         cm, ctrl = design_at(sys_mid, law, st.retained)
     elif cm is None and st.path == "modal":
         cm = continued_modes(sys_mid, st.retained)[0]
-    first_order = state_space(sys_mid)
+    first_order = _midpoint_state_space(model, sys_mid) if cm is not None else state_space(sys_mid)
     if st.path == "modal":
         return _modal_propagators(st, cm, ctrl, first_order)
     Fy, v2 = (None, None) if law is None else (ctrl.Fx, ctrl.v2) if designed else (law.Fx, law.v2)
@@ -671,6 +671,15 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
         Ssys, _, Ainv_D = first_order
         return _radau_propagators(model, st, Fy, v2, cm, ctrl, Ssys, Ainv_D)
     return _paper_propagators(st, Fy, v2, cm, ctrl, first_order)
+
+
+def _midpoint_state_space(model: LinkageModel, sys_mid) -> tuple:
+    """:func:`~native_model.modes.state_space` of the midpoint systems of a design (its modes'
+    ``system``), formed once per design: the steps of a ladder share the design."""
+    key = ("midpoint_state_space", id(sys_mid))
+    if key not in model.cache:
+        model.cache[key] = (sys_mid, state_space(sys_mid))   # the system is kept so that its id stays unique
+    return model.cache[key][1]
 
 
 def _factored_propagators(model: LinkageModel, st: Propagation) -> FactoredOpenLoop | FactoredClosedLoop:
@@ -797,13 +806,7 @@ def _radau_propagators(model, settings: Propagation, Fy, v2, cm, ctrl, Ssys, Ain
             return plant
         return MapClosedLoop(plant=plant, Phi_cl=pm.Phi_cl, g_cl=pm.g_cl, Fy=np.repeat(Fy, p, axis=0),
                              v2=np.repeat(v2, p, axis=0), controller=ctrl, steps_per_subinterval=p)
-    t_stage = (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h
-    st = assemble(model, (w * t_stage).ravel(), w, damping=settings.damping, ratio=settings.damping_ratio)
-    shp = (n_steps, 3)
-    M, C, K = (getattr(st, k).reshape(shp + (N, N)) for k in ("M", "C", "K"))
-    F = st.P.reshape(shp + (N,))
-    B = -st.D_a.reshape(shp + (N, -1))
-    op = radau_maps(M, C, K, F, B, h)
+    op = model_step_maps(model, n_steps, w, damping=settings.damping, ratio=settings.damping_ratio)
     k, wts = _sampling(n_steps, settings.resolution_deg)
     out_q, out_dq = _physical_outputs(N, n_steps)
     plant = MapOpenLoop(subintervals=n_steps, dt=h, Phi=op.Phi, gQ=op.g, GD=op.G, out_q=out_q, out_dq=out_dq,

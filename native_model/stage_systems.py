@@ -19,7 +19,15 @@ from __future__ import annotations
 import numpy as np
 
 from native_model.assembly import DAMPING_MODELS, LinkageModel, modal_damping_at, stiffness_damping_coefficient
-from native_model.collocation import RADAU_A, RADAU_C
+from native_model.collocation import (
+    MAPS_CHUNK,
+    RADAU_A,
+    RADAU_C,
+    StepMaps,
+    solve_stage_systems,
+    stage_state_maps,
+    step_maps,
+)
 from native_model.errors import InputError, NumericalError
 
 _A2 = RADAU_A @ RADAU_A
@@ -122,3 +130,23 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     for i in range(3):                                        # the input of each stage alone: B = -D_a
         R5[:, 2 * N + 1 + i * na: 2 * N + 1 + (i + 1) * na, i] = -Ba[:, i].transpose(0, 2, 1)
     return Jt, Rt
+
+
+def model_step_maps(model: LinkageModel, n_steps: int, omega: float, damping: str | None = None,
+                    ratio: float | None = None) -> StepMaps:
+    """The Radau step maps (:func:`native_model.collocation.radau_maps`, with the stage maps and
+    the stage-input maps) of `n_steps` equal steps over one crank cycle at crank speed `omega`,
+    from the stage systems assembled straight from the model, a batch of steps at a time."""
+    h = 2 * np.pi / omega / n_steps
+    N = model.n_dof
+    na = model.structure.actuator.shape[1]
+    ncol = stage_system_columns(N, na)
+    maps = np.empty((n_steps, 3, 2 * N, ncol))
+    work = np.empty((min(n_steps, MAPS_CHUNK), 3 * N * (3 * N + ncol)))
+    for s0 in range(0, n_steps, MAPS_CHUNK):
+        steps = np.arange(s0, min(n_steps, s0 + MAPS_CHUNK))
+        Jt, Rt = stage_systems(model, omega * h * (steps[:, None] + RADAU_C[None, :]), omega, h,
+                               damping, ratio, work)
+        solve_stage_systems(Jt, Rt)
+        stage_state_maps(Rt, h, maps[s0:s0 + len(steps)])
+    return step_maps(maps, na)
