@@ -392,6 +392,28 @@ class FactoredSteps:
         cap = np.linalg.inv(np.eye(3 * na) - G @ Z)
         return StateFeedback(U, E.reshape(S, 3 * na, n2), np.tile(v2, (1, 3)), G, Z @ cap)
 
+    def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
+        """The state after all S steps from ``x = {q', q}``, open loop without input
+        (``homogeneous``: without the load): the steps of :meth:`advance` without their inner
+        stages, in two buffers ``{x, a}`` (the banded solve in place into the ``a`` part)."""
+        n2 = x.shape[0]
+        n = self.F.shape[1]
+        ptr, idx, val = self.stage_map
+        end = ptr[2 * n2:]                                # the last stage's rows
+        z, z_next = np.empty(n2 + n), np.empty(n2 + n)
+        z[:n2] = x
+        for k, (lu, piv) in enumerate(self.factors):
+            r = z[n2:]
+            r[:] = 0.0 if homogeneous else self.F[k]
+            _csr_matvec(n, n2, self.L_indptr, self.L_indices, self.L_data[k], z, r)   # r -= L_k x
+            a, _ = _dgbtrs(lu, self.kl, self.kl, r, piv, overwrite_b=1)
+            if a is not r:                                # not solved in place
+                r[:] = a
+            z_next[:n2] = 0.0
+            _csr_matvec(n2, n2 + n, end, idx, val, z, z_next)
+            z, z_next = z_next, z
+        return z[:n2].copy()
+
     def advance(self, k: int, x: np.ndarray, v: np.ndarray | None = None,
                 homogeneous: bool = False, stages: bool = True, feedback: StateFeedback | None = None,
                 load: np.ndarray | None = None):

@@ -226,9 +226,7 @@ class FactoredOpenLoop(_FactoredCycle):
 
     def cycle(self, x: np.ndarray, homogeneous: bool = False) -> np.ndarray:
         """The state one cycle after `x` (``homogeneous``: without the load)."""
-        for k in range(self.subintervals):
-            x, _ = self.steps.advance(k, x, homogeneous=homogeneous, stages=False)
-        return x
+        return self.steps.cycle(x, homogeneous)
 
     def stepper(self, limit: float | None = None, loads: np.ndarray | None = None):
         """``step(k, y) -> (y_next, stage states, v, held)``, with extra stage forces

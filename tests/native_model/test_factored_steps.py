@@ -166,3 +166,34 @@ def test_krylov_check_sees_a_wrong_operator_and_a_short_space():
     assert np.max(np.abs(y0 - ref)) > 1e-3 * np.max(np.abs(ref))
     with pytest.raises(sim.NumericalError, match="did not converge"):
         sim.krylov_periodic(lambda y: Phi @ y, yp, max_dim=3)
+
+
+def _cycle_mismatch(cycled: FactoredOpenLoop, stepped: FactoredOpenLoop, x: np.ndarray) -> float:
+    """Largest difference between ``cycled.steps.cycle`` (the two-buffer loop) and stepping
+    ``stepped.steps.advance`` through a cycle, with and without the load."""
+    worst = 0.0
+    for homogeneous in (False, True):
+        y = x
+        for k in range(stepped.subintervals):
+            y, _ = stepped.steps.advance(k, y, homogeneous=homogeneous, stages=False)
+        worst = max(worst, float(np.max(np.abs(cycled.steps.cycle(x, homogeneous) - y))))
+    return worst
+
+
+def test_cycle_is_the_stepping_of_advance(stiff):
+    """One cycle of the open loop by the two-buffer loop is exactly (bitwise: the same
+    operations) the end state of stepping :meth:`FactoredSteps.advance` through the cycle."""
+    cfg, model = stiff
+    prop = precompute(model, Propagation.of(cfg, STEPS))
+    assert _cycle_mismatch(prop, prop, steady_state(prop).y0) == 0.0
+
+
+def test_cycle_check_sees_a_wrong_step(stiff):
+    """The same check fails when the loop's steps have one L_k off by 1e-6 relative."""
+    cfg, model = stiff
+    prop = precompute(model, Propagation.of(cfg, STEPS))
+    L = prop.steps.L_data.copy()
+    L[7] *= 1 + 1e-6
+    bad = dataclasses.replace(prop, steps=dataclasses.replace(prop.steps, L_data=L))
+    y0 = steady_state(prop).y0
+    assert _cycle_mismatch(bad, prop, y0) > 1e-9 * np.max(np.abs(y0))
