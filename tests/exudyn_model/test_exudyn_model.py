@@ -396,6 +396,20 @@ def test_bad_controller_output_raises(cfg_stiff, volts):
         em.simulate(cfg_stiff, cycles=0.005, controller=lambda t, th, q, qd: volts)
 
 
+def test_a_failing_controller_stops_the_run_with_its_own_error(cfg_stiff):
+    """A controller that raises during the run (inside Exudyn's Newton iterations, after its
+    first steps), with or without the loop's Jacobian (which evaluates the law too): the run
+    stops and the controller's exception is raised (not zero voltages carried on, nor the
+    Newton failure that follows)."""
+    def broken(t, th, q, qd):
+        if t > 2e-4:
+            raise ValueError("broken controller")
+        return np.zeros(3)
+    for jacobian in (True, False):
+        with pytest.raises(ValueError, match="broken controller"):
+            em.simulate(cfg_stiff, cycles=0.005, controller=broken, feedback_jacobian=jacobian)
+
+
 def test_exudyn_model_imports_only_shared_native_modules():
     """Independence rule: only native_model.parameters, .kinematics and .errors."""
     import ast

@@ -71,6 +71,8 @@ def test_periodic_law_holds_its_gain_set_and_clips():
     np.testing.assert_array_equal(law.jacobian(0.0, 1.6, x), gains[1])
     with pytest.raises(InputError):
         em.PeriodicStateFeedback(gains, offsets[:, :1])
+    with pytest.raises(InputError, match="do not fit"):                      # no gain set at all
+        em.PeriodicStateFeedback(gains[:0], offsets[:0])
     with pytest.raises(InputError):
         em.PeriodicStateFeedback(gains, offsets, limit=0.0)
     assert em.PeriodicStateFeedback(gains, offsets, limit=0.5).limit == 0.5   # any positive limit
@@ -184,6 +186,21 @@ def test_a_prepared_loop_evaluates_the_law_at_grid_and_off_grid_times(cfg, nativ
     assert np.abs(law_at(off) - law_at(on)).max() > 1e-6 * scale
     for t in (on, off, past):
         np.testing.assert_allclose(loop.voltages_at(t, U, Ut), law_at(t), rtol=0, atol=1e-12 * scale)
+
+
+def test_a_callback_laws_jacobian_is_its_derivative():
+    """``CallableFeedback.jacobian`` (forward differences, step 1e-7 max(|x|, 1e-2) = 1e-9 here)
+    of a nonlinear law against its analytic derivative: the truncation error h |v''| / 2 is
+    at most 5e-8 (|v''| <= 100 for the sine) against |J| = 10, measured 1e-10 relative; tol 1e-8."""
+    def law(t, th, q, qd):
+        return np.array([q[0] ** 2 + 3.0 * q[1] * qd[0], np.sin(10.0 * q[0])])
+    x = np.array([2e-3, -1e-3, 3e-3, 5e-3])                  # [qdot, q]
+    qd, q = x[:2], x[2:]
+    want = np.zeros((2, 4))
+    want[0, 0], want[0, 2], want[0, 3] = 3.0 * q[1], 2.0 * q[0], 3.0 * qd[0]
+    want[1, 2] = 10.0 * np.cos(10.0 * q[0])
+    got = em.CallableFeedback(law, 2).jacobian(0.0, 0.0, x)
+    assert np.abs(got - want).max() <= 1e-8 * np.abs(want).max()
 
 
 def test_native_state_map_jacobian_equals_finite_differences(cfg):
