@@ -92,7 +92,7 @@ def test_an_unstable_periodic_system_is_reported(monkeypatch, paper_cfg):
 
     monkeypatch.setattr(simulation, "assemble", lambda model, ang, omega, *a, **k: negative(ang, omega))
     prop = simulation.precompute(SimpleNamespace(cfg=paper_cfg, n_dof=N),
-                                 simulation.Propagation.of(paper_cfg, 96, retained=1))
+                                 simulation.Propagation.of(paper_cfg, 96, retained=1, scheme="paper"))
     mu = np.max(np.abs(np.linalg.eigvals(prop.monodromy()[0])))
     assert 1.0 < mu < 2.0
     with pytest.raises(NumericalError, match="unstable"):
