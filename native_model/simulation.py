@@ -673,11 +673,11 @@ def precompute(model: LinkageModel, settings: Propagation, design: tuple | None 
 
 def _midpoint_state_space(model: LinkageModel, sys_mid) -> tuple:
     """:func:`~native_model.modes.state_space` of the midpoint systems of a design (its modes'
-    ``system``), formed once per design: the steps of a ladder share the design."""
-    key = ("midpoint_state_space", id(sys_mid))
-    if key not in model.cache:
-        model.cache[key] = (sys_mid, state_space(sys_mid))   # the system is kept so that its id stays unique
-    return model.cache[key][1]
+    ``system``), kept for the latest design only: the steps of a ladder share it."""
+    held = model.cache.get("midpoint_state_space")
+    if held is None or held[0] is not sys_mid:
+        held = model.cache["midpoint_state_space"] = (sys_mid, state_space(sys_mid))
+    return held[1]
 
 
 def _factored_propagators(model: LinkageModel, st: Propagation) -> FactoredOpenLoop | FactoredClosedLoop:
