@@ -5,13 +5,13 @@ A step's stage system ``J a = R`` (:mod:`native_model.collocation`) has the bloc
 ``J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i`` and the right-hand-side columns
 ``-(C_i + h c_i K_i)`` (of ``q'``), ``-K_i`` (of ``q``), ``F_i`` and the stage inputs ``B_i``.
 ``M``, ``C``, ``K`` are linear combinations of constant sparse arrays with angle-dependent
-coefficients, so every block is one too: its coefficients are the combination of the stage's
-``M``, ``C``, ``K`` coefficients. All 15 sparse blocks of a step then come from one sparse
-product with the constant arrays and one scatter into ``J^T`` and ``R^T`` (C order: ``J``,
-``R`` in Fortran order), with no dense ``M``, ``C``, ``K`` formed; the dense modal damping
-(a Fourier series in the angle) is added to its blocks. The numbers are those of assembling
-``M``, ``C``, ``K`` (:func:`native_model.assembly.assemble`) and forming the blocks from them,
-up to round-off (the test compares).
+coefficients: their values on the sparse pattern at every stage come from one matrix product
+with the constant arrays, the 15 sparse blocks of a step are combinations of them, and one
+scatter per step puts them into ``J^T`` and ``R^T`` (C order: ``J``, ``R`` in Fortran order),
+with no dense ``M``, ``C``, ``K`` formed. The dense modal damping (a Fourier series in the
+angle, of the transposed matrices) is written over its blocks first. The numbers are those of
+assembling ``M``, ``C``, ``K`` (:func:`native_model.assembly.assemble`) and forming the blocks
+from them, up to round-off (the tests compare).
 """
 
 from __future__ import annotations
