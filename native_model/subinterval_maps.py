@@ -114,8 +114,7 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
         Z = _composed(held.reshape((-1, q) + held.shape[1:]), n)
         Phi[j], c[j] = Z[:, :n].transpose(0, 2, 1), Z[:, n:].transpose(0, 2, 1)
         if Fy is not None:
-            F, v = np.repeat(Fy[k0:k1], m, axis=0), np.repeat(v2[k0:k1], m, axis=0)
-            Z = _composed(_closed_end_maps(Rt, Y, F, v, h, N).reshape((-1, q, n + 1, n)), n)
+            Z = _composed(_closed_end_maps(Rt, Y, Fy[k0:k1], v2[k0:k1], h, N).reshape((-1, q, n + 1, n)), n)
             Phi_cl[j], g_cl[j] = Z[:, :n].transpose(0, 2, 1), Z[:, n]
     return PieceMaps(Phi, c[..., 0], c[..., 1:], Phi_cl, g_cl, h * q, p, q)
 
@@ -148,20 +147,23 @@ def _closed_end_maps(Xt, Y, Fy, v2, h: float, N: int) -> np.ndarray:
     with the stage states ``x_i = E_i {x, 1, u}`` solve ``(I - Fy U) u = Fy (E x + e) + v2``.
     ``Fy x_i`` is formed from the stage accelerations directly: ``Fy E_i = sum_j (h A_ij Fy_p +
     h^2 (A^2)_ij Fy_q) X_j`` plus the identity terms ``Fy_p + h c_i Fy_q`` (q' columns),
-    ``Fy_q`` (q columns)."""
+    ``Fy_q`` (q columns). `Fy` (k, n_a, 2N) and `v2` (k, n_a) are the gains of the k
+    subintervals of the S steps (S / k steps each)."""
     S, ncol, _ = Xt.shape
-    n, na = 2 * N, Fy.shape[1]
-    Fp, Fq = Fy[:, :, :N], Fy[:, :, N:]
-    G = (h * RADAU_A[None, :, None, :, None] * Fp[:, None, :, None, :]
-         + h * h * _A2[None, :, None, :, None] * Fq[:, None, :, None, :]).reshape(S, 3 * na, 3 * N)
-    FX = Xt @ np.swapaxes(G, 1, 2)                     # (S, ncol, 3 n_a): Fy times each stage's maps
-    FX = FX.reshape(S, ncol, 3, na)
-    FX[:, :N] += np.swapaxes(Fp, 1, 2)[:, :, None, :] + h * RADAU_C[None, None, :, None] * np.swapaxes(Fq, 1, 2)[:, :, None, :]
-    FX[:, N:n] += np.swapaxes(Fq, 1, 2)[:, :, None, :]
-    FX = FX.reshape(S, ncol, 3 * na)
+    k, na = Fy.shape[:2]
+    m, n = S // k, 2 * N
+    Fp, Fq = np.swapaxes(Fy[:, :, :N], 1, 2), np.swapaxes(Fy[:, :, N:], 1, 2)      # (k, N, n_a)
+    # (G^T)[(j, r), (i, a)] = h A_ij Fp[a, r] + h^2 (A^2)_ij Fq[a, r], per subinterval
+    GT = (h * RADAU_A.T[None, :, None, :, None] * Fp[:, None, :, None, :]
+          + h * h * _A2.T[None, :, None, :, None] * Fq[:, None, :, None, :]).reshape(k, 3 * N, 3 * na)
+    ident = np.zeros((k, ncol, 3, na))
+    ident[:, :N] = Fp[:, :, None, :] + h * RADAU_C[None, None, :, None] * Fq[:, :, None, :]
+    ident[:, N:n] = Fq[:, :, None, :]
+    FX = (Xt.reshape(k, m, ncol, 3 * N) @ GT[:, None]).reshape(S, ncol, 3 * na)   # Fy times each stage's maps
+    FX += np.repeat(ident.reshape(k, ncol, 3 * na), m, axis=0)
     T = np.eye(3 * na) - np.swapaxes(FX[:, n + 1:], 1, 2)
     FE = np.swapaxes(FX[:, :n + 1], 1, 2).copy()       # (S, 3 n_a, 2N + 1)
-    FE[:, :, n] += np.tile(v2, (1, 3))
+    FE[:, :, n] += np.repeat(np.tile(v2, (1, 3)), m, axis=0)
     u = np.linalg.solve(T, FE)
     return Y[:, :n + 1] + np.swapaxes(u, 1, 2) @ Y[:, n + 1:]
 
