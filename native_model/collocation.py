@@ -330,30 +330,38 @@ class FactoredSteps:
         coL = np.empty((S, 3, 2, nt))
         np.negative(C + h * RADAU_C[None, :, None] * K, out=coL[:, :, 0])
         np.negative(K, out=coL[:, :, 1])
-        # where the product's entry (e, 9 s + block) goes: band storage of each step,
-        # column-major (3 kl + 1, n) (LAPACK's, ku = kl for the fill); and (e, 6 s + block)
-        # in the values of the L_k's CSR (rows in the banded order)
+        # what each entry of a batch of m steps reads from the products' entries (e, 9 s +
+        # block) and (e, 6 s + block): the band storage of each step, column-major (3 kl + 1, n)
+        # (LAPACK's, ku = kl for the fill), zero off the pattern (a trailing zero entry); the
+        # values of the L_k's CSR (rows in the banded order)
         R, Cc = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(3)])
         R, Cc = new[R], new[Cc]
         nb, m = n * (3 * kl + 1), FACTOR_CHUNK
         band = (Cc * (3 * kl + 1) + 2 * kl + R - Cc).reshape(9, nnz)
-        J_at = (np.arange(m)[None, :, None] * nb + band.T[:, None, :]).reshape(nnz, 9 * m)
+        J_from = np.full(m * nb, 9 * m * nnz)
+        J_from[(np.arange(m)[None, :, None] * nb + band.T[:, None, :]).ravel()] = np.arange(9 * m * nnz)
         LR, LC = _block_entries(rows, cols, N, [(i, j) for i in range(3) for j in range(2)])
         LR = new[LR]
         lorder = np.lexsort((LC, LR))
         lpos = np.empty_like(lorder)
         lpos[lorder] = np.arange(lorder.size)
-        L_at = (np.arange(m)[None, :, None] * 6 * nnz + lpos.reshape(6, nnz).T[:, None, :]).reshape(nnz, 6 * m)
+        L_from = np.empty(6 * m * nnz, int)
+        L_from[(np.arange(m)[None, :, None] * 6 * nnz + lpos.reshape(6, nnz).T[:, None, :]).ravel()] = \
+            np.arange(6 * m * nnz)
         lptr = np.concatenate([[0], np.cumsum(np.bincount(LR, minlength=n))]).astype(np.int32)
+        pad = -S % m                                      # whole batches: zero coefficients after S
+        coJ = np.concatenate([coJ, np.zeros((pad,) + coJ.shape[1:])]).reshape(-1, 9 * m, nt)
+        coL = np.concatenate([coL, np.zeros((pad,) + coL.shape[1:])]).reshape(-1, 6 * m, nt)
         ab = np.empty((S, n, 3 * kl + 1))
         L = np.empty((S, 6 * nnz))
+        Jv = np.zeros(9 * m * nnz + 1)
         factors = []
-        for s0 in range(0, S, m):                         # a few steps at a time: all in cache
+        for b, s0 in enumerate(range(0, S, m)):           # a few steps at a time: all in cache
             k = slice(s0, min(S, s0 + m))
             c = k.stop - s0
-            ab[k] = 0.0
-            ab[k].reshape(-1)[J_at[:, :9 * c]] = matrix.basis @ coJ[k].reshape(-1, nt).T
-            L[k].reshape(-1)[L_at[:, :6 * c]] = matrix.basis @ coL[k].reshape(-1, nt).T
+            Jv[:-1] = (matrix.basis @ coJ[b].T).ravel()
+            ab[k].reshape(-1)[:] = Jv[J_from[:c * nb]]
+            L[k].reshape(-1)[:] = (matrix.basis @ coL[b].T).ravel()[L_from[:6 * c * nnz]]
             for j in range(s0, k.stop):
                 lu, piv, info = dgbtrf(ab[j].T, kl, kl, overwrite_ab=1)
                 if info != 0:
