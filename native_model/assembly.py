@@ -402,7 +402,8 @@ def modal_damping_at(model: LinkageModel, crank_angle: np.ndarray, co: dict, rat
                 model.cache[key] = (series, PeriodicSeries(
                     np.ascontiguousarray(np.swapaxes(series.coefficients, 1, 2)), series.error))
             series = model.cache[key][1]
-        return ratio * series(crank_angle)
+        C = series(crank_angle)
+        return C if ratio == 1.0 else ratio * C
     st = model.structure
     M = st.matrix.dense(co["M"]) if M is None else M
     Kst = st.matrix.dense(co["K_structural"]) if Kst is None else Kst

@@ -114,8 +114,7 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
         CmT = modal_damping_at(model, mo.crank_angle, co, 1.0, transposed=True).reshape(S, 3, N, N)
         J5 = Jt.reshape(S, 3, N, 3, N)                        # J5[s, j, b, i, a] = J[s, (i, a), (j, b)]
         for i in range(3):                                    # J_ij = h A_ij C_i + ...; the q' columns -C_i + ...
-            for j in range(3):
-                np.multiply(CmT[:, i], ratio * h * RADAU_A[i, j], out=J5[:, j, :, i, :])
+            np.multiply(CmT[:, i, None], (ratio * h * RADAU_A[i])[None, :, None, None], out=J5[:, :, :, i, :])
             np.multiply(CmT[:, i], -ratio, out=R5[:, :N, i])
         R5[:, N:] = 0.0
         for s in range(S):                                    # (a flat index per step: the fastest scatter)
