@@ -88,21 +88,30 @@ def test_modal_maps_are_the_full_paper_maps_on_the_retained_modes(modal, full):
     assert np.max(np.abs(modal.g_cl - modal.plant.gQ)) > 0.1 * np.max(np.abs(modal.g_cl))
 
 
-def test_plants_carry_the_first_order_system_of_the_mid_angles(model, modal, full, radau, paper_cfg):
-    """The plants of both paths and schemes store eq. (20) frozen at each subinterval's mid-angle
-    ``(k + 1/2) 2 pi / S``: ``M q'' = -C q' - K q - D_a v`` in the velocity rows, ``q' = q'``
-    in the displacement rows (measured 4e-16 of the largest term; tol 1e-12)."""
+def _assert_first_order_of_mid_angles(model, plant, omega, S):
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-    sys_ = assemble(model, mid, paper_cfg.operation.crank_speed)
+    sys_ = assemble(model, mid, omega)
     N = model.n_dof
+    Ssys, G = plant.Ssys, plant.Ainv_D
+    top = np.concatenate([sys_.M @ Ssys[:, :N], sys_.M @ G[:, :N]], axis=2)
+    want = -np.concatenate([sys_.C, sys_.K, sys_.D_a], axis=2)
+    assert np.max(np.abs(top - want)) <= 1e-12 * np.max(np.abs(want))
+    np.testing.assert_array_equal(Ssys[:, N:], np.broadcast_to(np.eye(2 * N)[:N], (S, N, 2 * N)))
+    np.testing.assert_array_equal(G[:, N:], 0.0)
+
+
+def test_plants_carry_the_first_order_system_of_the_mid_angles(model, modal, full, radau, paper_cfg):
+    """The plants of both paths and schemes store eq. (20) frozen at each subinterval's
+    mid-angle ``(k + 1/2) 2 pi / S``: ``M q'' = -C q' - K q - D_a v`` in the velocity rows,
+    ``q' = q'`` in the displacement rows (measured 4e-16 of the largest term; tol 1e-12);
+    also for a second design (8 subintervals) reused on the same model after the first."""
     assert radau.plant.subintervals == 360 and radau.plant.steps_per_map == 1     # maps between samples
     for plant in (modal.plant, full.plant, radau.plant):
-        Ssys, G = plant.Ssys, plant.Ainv_D
-        top = np.concatenate([sys_.M @ Ssys[:, :N], sys_.M @ G[:, :N]], axis=2)
-        want = -np.concatenate([sys_.C, sys_.K, sys_.D_a], axis=2)
-        assert np.max(np.abs(top - want)) <= 1e-12 * np.max(np.abs(want))
-        np.testing.assert_array_equal(Ssys[:, N:], np.broadcast_to(np.eye(2 * N)[:N], (S, N, 2 * N)))
-        np.testing.assert_array_equal(G[:, N:], 0.0)
+        _assert_first_order_of_mid_angles(model, plant, paper_cfg.operation.crank_speed, S)
+    other = precompute(model, Propagation.of(paper_cfg, 8, control=True, path="modal"))
+    again = precompute(model, Propagation.of(paper_cfg, 8, control=True, path="full", scheme="paper"),
+                       design=(other.plant.modes, other.controller))
+    _assert_first_order_of_mid_angles(model, again.plant, paper_cfg.operation.crank_speed, 8)
 
 
 @pytest.mark.parametrize("loop", ["open", "closed"])

@@ -111,4 +111,6 @@ def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(mod
         np.testing.assert_array_equal(a.saturated, b.saturated)
         for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
             assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
+        for r in (a, b):    # the samples' times: crank angle = omega t
+            np.testing.assert_allclose(r.time * st.crank_speed, r.crank_angle, rtol=1e-14, atol=0)
     assert 0 < np.mean(a.saturated) < 1
