@@ -62,6 +62,9 @@ def test_periodic_law_holds_its_gain_set_and_clips():
     offsets = np.array([[0.0, 0.0], [1.0, -1.0], [0.0, 0.0], [0.0, 0.0]])
     law = em.PeriodicStateFeedback(gains, offsets, limit=10.0)
     assert [law.subinterval(a) for a in (0.0, 1.6, np.pi, 2 * np.pi + 0.1, -0.1, 0.1)] == [3, 1, 1, 0, 3, 0]
+    # "on a boundary": within BOUNDARY_TOL of it relative to the cycle (S BOUNDARY_TOL subintervals)
+    near = em.feedback.BOUNDARY_TOL * S
+    assert [law.subinterval((1 + f * near) * np.pi / 2) for f in (0.5, 0.99, 1.5)] == [0, 0, 1]
     x = np.array([0.1, 0.0, 0.0])
     v = law.voltages(0.0, 1.6, x)                     # gains[1] @ x + offsets[1]
     np.testing.assert_allclose(v, [0.6 + 1.0, 0.9 - 1.0], rtol=1e-14)
@@ -201,6 +204,22 @@ def test_a_callback_laws_jacobian_is_its_derivative():
     want[1, 2] = 10.0 * np.cos(10.0 * q[0])
     got = em.CallableFeedback(law, 2).jacobian(0.0, 0.0, x)
     assert np.abs(got - want).max() <= 1e-8 * np.abs(want).max()
+
+
+def test_a_law_whose_jacobian_fails_stops_the_run_with_its_error(cfg):
+    """A law whose voltages are fine (zero) but whose Jacobian raises: Exudyn's Newton still
+    converges without the feedback's Jacobian (zero voltages), but the run must not pass for
+    a good one: the law's exception is raised."""
+    class NoJacobian:
+        n_actuators = 3
+
+        def voltages(self, t, th, x):
+            return np.zeros(3)
+
+        def jacobian(self, t, th, x):
+            raise RuntimeError("no Jacobian")
+    with pytest.raises(RuntimeError, match="no Jacobian"):
+        em.simulate(cfg, cycles=0.005, feedback=NoJacobian())
 
 
 def test_native_state_map_jacobian_equals_finite_differences(cfg):

@@ -318,3 +318,4 @@ def test_a_periodic_strain_table_repeats_every_cycle_and_interpolates_linearly()
     np.testing.assert_allclose(base[2], 0.5 * (eps[3] + eps[0]), rtol=0, atol=1e-15)
     once = gs.StrainTable(ang, eps, periodic=False)
     np.testing.assert_array_equal(once(gs._Angles(np.array([-1.0, 2 * np.pi]))), eps[[0, -1]])
+

@@ -112,6 +112,7 @@ def test_continued_mode_shapes_are_normalised_as_documented(paper_model, paper_c
     s = assemble(paper_model, np.radians(np.arange(0.0, 40.0, 1.0)), paper_cfg.operation.crank_speed)
     cm, rep = continued_modes(s, 3, anchor_every=15)
     assert not rep.dense
+    np.testing.assert_array_equal(cm.crank_angle, s.crank_angle)
     _check_normalised(cm, paper_model.n_dof)
 
 
