@@ -375,3 +375,16 @@ def test_more_pairs_than_the_continuation_takes_are_the_dense_modes():
     dense = complex_modes(sys_)
     assert rep.dense and rep.fallbacks == () and rep.restarted == ()
     np.testing.assert_array_equal(cm.lam, dense.lam)
+
+
+@pytest.mark.parametrize("count", [1, 2])
+def test_continued_modes_when_the_last_angle_is_an_anchor(count):
+    """25 angles, an anchor every 8th: the last angle (24) is itself an anchor, so the last
+    chain ends on it. The continued pairs are the tracked dense ones at every angle (measured
+    2.2e-16 relative; tol 1e-10, the continuation's acceptance), through the crossings."""
+    k0 = np.linspace(0.5, 3.6, 25) * 1e4
+    sys_ = _crossing_system(k0)
+    cm, rep = continued_modes(sys_, count, anchor_every=8)
+    dense = complex_modes(sys_)
+    assert not rep.dense and rep.anchors[-1] == 24
+    np.testing.assert_allclose(cm.lam, dense.lam[:, :2 * count], rtol=1e-10, atol=0)
