@@ -17,6 +17,7 @@ from native_model.simulation import (
     MapClosedLoop,
     MapOpenLoop,
     Propagation,
+    closed_loop_poles,
     march,
     precompute,
 )
@@ -92,18 +93,52 @@ def test_zero_gain_loop_is_the_open_loop_and_saturation_holds_the_clipped_law(mo
     assert np.max(np.abs(march(open_, 1).q - ref.q)) > 1e-3 * peak
 
 
+def _assert_poles_in_the_closed_loop_spectrum(prop):
+    """Each reported closed-loop pole (the plant's modes, the controlled ones moved) is an
+    eigenvalue of the physical closed loop ``Ssys + Ainv_D Fx`` (measured 5e-12 relative;
+    tol 1e-9)."""
+    poles = closed_loop_poles(prop)
+    ctrl, plant = prop.controller, prop.plant
+    for k in (0, poles.shape[0] // 2):
+        spec = np.linalg.eigvals(plant.Ssys[k] + plant.Ainv_D[k] @ ctrl.Fx[k])
+        d = np.min(np.abs(poles[k][:, None] - spec[None, :]), axis=1)
+        assert np.max(d / np.abs(poles[k])) <= 1e-9
+
+
+def test_multi_step_closed_loop_is_the_factored_closed_loop(model, paper_cfg):
+    """20 subintervals of 18 Radau steps, the designed closed loop as maps between the
+    1-degree samples (one step each) against the factored steps with the same gains held per
+    subinterval; saturated at 50 V the clipped voltage is decided at each subinterval's start
+    and held over its 18 steps on both (99.7 % of the samples saturated; measured 9e-11 of
+    the peak, the stiff stage solves' round-off; tol 1e-9)."""
+    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg), steps_per_subinterval=18),
+                 damping_ratio=0.012)
+    maps = precompute(model, st)
+    assert isinstance(maps, MapClosedLoop) and maps.sample_step is None and maps.steps_per_subinterval == 18
+    _assert_poles_in_the_closed_loop_spectrum(maps)
+    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
+    assert isinstance(fact, FactoredClosedLoop)
+    for limit in (None, 50.0):
+        a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
+        np.testing.assert_array_equal(a.saturated, b.saturated)
+        for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
+            assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
+    assert 0 < np.mean(a.saturated) < 1
+
+
 def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(model, paper_cfg):
     """20 subintervals of one Radau step, 1-degree samples: 18 samples inside every step, taken
     from the collocation polynomial through the step's stage states. The designed closed loop
     as explicit step maps (closed-loop stage maps) and the same gains given to the banded
     factored steps (the law at every stage in Woodbury form) are the same discrete solution at
-    every sample (stiffness damping 0.01, below the target 0.03 of the controlled modes),
+    every sample (stiffness damping 0.012, the controlled modes below the target 0.03),
     unsaturated and saturated at 50 V (the clipped voltage held, open-loop stage
-    maps; 99.7 % of the samples saturated): measured 1.3e-11 of the peak (the stiff stage
+    maps; 99.7 % of the samples saturated): measured 2e-11 of the peak (the stiff stage
     solves' round-off); tol 1e-9."""
-    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg)), damping_ratio=0.01)
+    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg)), damping_ratio=0.012)
     maps = precompute(model, st)
-    assert isinstance(maps, MapClosedLoop) and maps.sample_step is not None
+    assert isinstance(maps, MapClosedLoop) and maps.sample_step is not None and maps.plant.scheme == "radau"
+    _assert_poles_in_the_closed_loop_spectrum(maps)
     fact = precompute(model, replace(st, control=GivenGains(maps.Fy, maps.v2)))
     assert isinstance(fact, FactoredClosedLoop)
     for limit in (None, 50.0):
