@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from native_model.assembly import build_model
+from native_model.errors import InputError
 from native_model.simulation import (
     DesignedControl,
     FactoredClosedLoop,
@@ -39,7 +40,8 @@ def test_multi_step_maps_are_the_factored_radau_steps(model, paper_cfg):
     damping (stiffness-proportional, ratio 0.05: not the configuration's modal 0.01): the
     same discrete solution, one cycle from rest (measured 6e-12 (q) and 5e-11 (q') of the
     peak: the round-off of the stiff stage solves, dense against banded; tol 1e-9). Both count 720 Radau steps per cycle. At 2-degree samples the maps are of 4 steps and give
-    every other sample."""
+    every other sample. Undamped (``none``) the two agree as well (measured 5e-11) and differ
+    from the damped response."""
     maps = precompute(model, _settings(paper_cfg, 20, steps_per_subinterval=36, explicit_maps=True))
     fact = precompute(model, _settings(paper_cfg, 720))
     assert isinstance(maps, MapOpenLoop) and isinstance(fact, FactoredOpenLoop)
@@ -49,6 +51,13 @@ def test_multi_step_maps_are_the_factored_radau_steps(model, paper_cfg):
     np.testing.assert_allclose(a.crank_angle, b.crank_angle, rtol=0, atol=1e-12)
     for x, y in ((a.q, b.q), (a.dq, b.dq)):
         assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y))
+    # without damping (the factored steps add none)
+    undamped = [precompute(model, replace(_settings(paper_cfg, 20, steps_per_subinterval=36, explicit_maps=True),
+                                          damping="none")), precompute(model, replace(_settings(paper_cfg, 720),
+                                                                                      damping="none"))]
+    u = [march(p, 1).q for p in undamped]
+    assert np.max(np.abs(u[0] - u[1])) <= 1e-9 * np.max(np.abs(u[1]))
+    assert np.max(np.abs(u[1] - b.q)) > 1e-3 * np.max(np.abs(b.q))
     # 2-degree samples: maps of 4 steps, every other sample of the 1-degree response
     coarse = precompute(model, _settings(paper_cfg, 20, steps_per_subinterval=36, explicit_maps=True,
                                          resolution_deg=2.0))
@@ -126,20 +135,24 @@ def test_multi_step_closed_loop_is_the_factored_closed_loop(model, paper_cfg):
     assert 0 < np.mean(a.saturated) < 1
 
 
-def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(model, paper_cfg):
-    """20 subintervals of one Radau step, 1-degree samples: 18 samples inside every step, taken
+@pytest.mark.parametrize("m", [1, 2])
+def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(model, paper_cfg, m):
+    """20 subintervals of m = 1 or 2 Radau steps, 1-degree samples: 18 or 9 samples inside
+    every step (no maps between samples possible), taken
     from the collocation polynomial through the step's stage states. The designed closed loop
     as explicit step maps (closed-loop stage maps) and the same gains given to the banded
     factored steps (the law at every stage in Woodbury form) are the same discrete solution at
     every sample (stiffness damping 0.012, the controlled modes below the target 0.03),
-    unsaturated and saturated at 50 V (the clipped voltage held, open-loop stage
+    unsaturated and saturated at 50 V (decided at each subinterval's start, held over its m
+    steps) (the clipped voltage held, open-loop stage
     maps; 99.7 % of the samples saturated): measured 2e-11 of the peak (the stiff stage
     solves' round-off); tol 1e-9."""
-    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg)), damping_ratio=0.012)
+    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg), steps_per_subinterval=m),
+                 damping_ratio=0.012)
     maps = precompute(model, st)
     assert isinstance(maps, MapClosedLoop) and maps.sample_step is not None and maps.plant.scheme == "radau"
     _assert_poles_in_the_closed_loop_spectrum(maps)
-    fact = precompute(model, replace(st, control=GivenGains(maps.Fy, maps.v2)))
+    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
     assert isinstance(fact, FactoredClosedLoop)
     for limit in (None, 50.0):
         a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
@@ -149,3 +162,16 @@ def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(mod
         for r in (a, b):    # the samples' times: crank angle = omega t
             np.testing.assert_allclose(r.time * st.crank_speed, r.crank_angle, rtol=1e-14, atol=0)
     assert 0 < np.mean(a.saturated) < 1
+
+
+def test_factored_gains_of_the_wrong_shape_are_refused(model, paper_cfg):
+    """Given gains whose ``Fx`` or ``v2`` does not have the shape (S, n_a, 2N) / (S, n_a) are
+    refused with an InputError naming the gains, each on its own."""
+    S, N, na = 8, model.n_dof, 3
+    good_F, good_v = np.zeros((S, na, 2 * N)), np.zeros((S, na))
+    for F, v in ((np.zeros((S, na, N)), good_v), (good_F, np.zeros((S, na + 1)))):
+        with pytest.raises(InputError, match="gains must be") as exc:
+            precompute(model, _settings(paper_cfg, S, control=GivenGains(F, v)))
+        assert exc.value.parameter == "gains"
+    assert isinstance(precompute(model, _settings(paper_cfg, S, control=GivenGains(good_F, good_v))),
+                      FactoredClosedLoop)
