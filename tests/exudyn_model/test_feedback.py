@@ -79,6 +79,8 @@ def test_periodic_law_holds_its_gain_set_and_clips():
     with pytest.raises(InputError):
         em.PeriodicStateFeedback(gains, offsets, limit=0.0)
     assert em.PeriodicStateFeedback(gains, offsets, limit=0.5).limit == 0.5   # any positive limit
+    listed = em.PeriodicStateFeedback(gains.tolist(), offsets.tolist(), limit=10.0)    # array_like
+    np.testing.assert_array_equal(listed.voltages(0.0, 1.6, x), v)
     bad = offsets.copy()
     bad[2, 1] = np.nan
     for g, o in ((gains, bad), (np.where(gains == 5.0, np.inf, gains), offsets)):

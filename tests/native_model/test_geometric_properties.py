@@ -319,3 +319,18 @@ def test_a_periodic_strain_table_repeats_every_cycle_and_interpolates_linearly()
     once = gs.StrainTable(ang, eps, periodic=False)
     np.testing.assert_array_equal(once(gs._Angles(np.array([-1.0, 2 * np.pi]))), eps[[0, -1]])
 
+
+
+def test_controlled_fixed_point_is_the_closed_loop_with_its_own_strains(model):
+    """As test_fixed_point_is_the_model_with_its_own_strains_at_one_step_size, closed by the
+    collocated velocity feedback: the held-force iteration's closed-loop cycle against the
+    closed loop rebuilt with the converged strain table, 6.9e-3 of the peak at S = 180
+    (measured; the scheme's O(dt^2) difference, as open loop), tol 8e-3. The held force left
+    out of the closed loop's affine term gives 0.31."""
+    from native_model.simulation import Propagation, precompute, steady_state
+    Fx, v2 = _velocity_feedback(model, S)
+    sol = gs.dynamic_steady_state(model, S, control=True, gains=(Fx, v2))
+    settings = Propagation.of(model.cfg, S, scheme="paper", control=True, gains=(Fx, v2))
+    direct = steady_state(precompute(gs.with_strains(model, sol.strains), settings))
+    qa, qb = sol.result.response.q, direct.response.q
+    assert np.abs(qa - qb).max() <= 8e-3 * np.abs(qb).max()

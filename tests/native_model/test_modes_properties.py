@@ -375,6 +375,9 @@ def test_more_pairs_than_the_continuation_takes_are_the_dense_modes():
     dense = complex_modes(sys_)
     assert rep.dense and rep.fallbacks == () and rep.restarted == ()
     np.testing.assert_array_equal(cm.lam, dense.lam)
+    # the anchors' (and the last angle's) full spectra, as the untracked dense modes sort them
+    spectra = complex_modes(sys_, track=False).lam[np.append(rep.anchors, len(k0) - 1)]
+    np.testing.assert_allclose(rep.anchor_eigenvalues, spectra, rtol=1e-13, atol=0)
 
 
 @pytest.mark.parametrize("count", [1, 2])
