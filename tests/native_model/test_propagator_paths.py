@@ -175,3 +175,23 @@ def test_factored_gains_of_the_wrong_shape_are_refused(model, paper_cfg):
         assert exc.value.parameter == "gains"
     assert isinstance(precompute(model, _settings(paper_cfg, S, control=GivenGains(good_F, good_v))),
                       FactoredClosedLoop)
+
+
+def test_integer_start_states_and_gains_are_taken_as_floats(model, paper_cfg):
+    """A start state and given gains of integer dtype (e.g. built with ``np.zeros(n, int)``)
+    give the same response as their float values (converted on entry; the banded steps'
+    compiled kernels read float64)."""
+    S, N = 8, model.n_dof
+    x0 = np.zeros(2 * N, int)
+    x0[N:N + 3] = (1, -2, 1)
+    prop = precompute(model, _settings(paper_cfg, S))
+    ref = march(prop, 1, y0=x0.astype(float))
+    got = march(prop, 1, y0=x0)
+    np.testing.assert_array_equal(got.q, ref.q)
+    na = prop.n_inputs
+    F, v = np.zeros((S, na, 2 * N), int), np.ones((S, na), int)
+    loops = [precompute(model, Propagation.of(paper_cfg, S, control=True, gains=g, damping="stiffness"))
+             for g in ((F, v), (F.astype(float), v.astype(float)))]
+    assert all(isinstance(p, FactoredClosedLoop) for p in loops)
+    a, b = (march(p, 1, y0=x0) for p in loops)
+    np.testing.assert_array_equal(a.q, b.q)
