@@ -195,3 +195,25 @@ def test_integer_start_states_and_gains_are_taken_as_floats(model, paper_cfg):
     assert all(isinstance(p, FactoredClosedLoop) for p in loops)
     a, b = (march(p, 1, y0=x0) for p in loops)
     np.testing.assert_array_equal(a.q, b.q)
+
+
+def test_dense_voltages_are_the_law_at_each_sample_and_options_are_checked(model, paper_cfg):
+    """Unsaturated, the voltage reported at every dense-output sample is the law ``Fx[k] x +
+    v2[k]`` at that sample's own state (k its step; measured equal; tol 1e-12), also
+    at the cycle's end; the saturation flags are booleans; stage displacements are returned
+    only when asked for, and stage loads or stage outputs on explicit maps are refused."""
+    S, N = 20, model.n_dof
+    st = replace(_settings(paper_cfg, S, control=DesignedControl.of(paper_cfg)), damping_ratio=0.012)
+    maps = precompute(model, st)
+    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
+    for prop in (maps, fact):
+        r = march(prop, 1)
+        x = np.concatenate([r.dq, r.q], axis=1)
+        ks = np.append(prop.sample_step, 0)
+        law = np.einsum("jan,jn->ja", prop.Fy[ks], x) + prop.v2[ks]
+        assert np.max(np.abs(r.voltages - law)) <= 1e-12 * np.max(np.abs(law))
+        assert r.saturated.dtype == bool and r.stage_q is None
+    assert march(fact, 1, stages=True).stage_q.shape == (S, 3, N)
+    for kw in ({"loads": np.zeros((S, 3 * N))}, {"stages": True}):
+        with pytest.raises(InputError, match="factored"):
+            march(maps, 1, **kw)
