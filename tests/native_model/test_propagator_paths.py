@@ -4,6 +4,7 @@ same Radau steps as the banded factored ones; a closed loop with zero gains is t
 extra stage loads included; a saturated constant law holds the clipped voltage."""
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -200,7 +201,8 @@ def test_integer_start_states_and_gains_are_taken_as_floats(model, paper_cfg):
 def test_dense_voltages_are_the_law_at_each_sample_and_options_are_checked(model, paper_cfg):
     """Unsaturated, the voltage reported at every dense-output sample is the law ``Fx[k] x +
     v2[k]`` at that sample's own state (k its step; measured equal; tol 1e-12), also
-    at the cycle's end; the saturation flags are booleans; stage displacements are returned
+    at the cycle's end (clipped there when saturating at 50 V); the progress bar advances one
+    per cycle; the saturation flags are booleans; stage displacements are returned
     only when asked for, and stage loads or stage outputs on explicit maps are refused."""
     S, N = 20, model.n_dof
     st = replace(_settings(paper_cfg, S, control=DesignedControl.of(paper_cfg)), damping_ratio=0.012)
@@ -213,6 +215,13 @@ def test_dense_voltages_are_the_law_at_each_sample_and_options_are_checked(model
         law = np.einsum("jan,jn->ja", prop.Fy[ks], x) + prop.v2[ks]
         assert np.max(np.abs(r.voltages - law)) <= 1e-12 * np.max(np.abs(law))
         assert r.saturated.dtype == bool and r.stage_q is None
+        sat = march(prop, 1, limit=50.0)    # the end's voltage: the law at the end state, clipped
+        end = prop.Fy[0] @ np.concatenate([sat.dq[-1], sat.q[-1]]) + prop.v2[0]
+        assert np.max(np.abs(end)) > 50.0
+        np.testing.assert_allclose(sat.voltages[-1], np.clip(end, -50.0, 50.0), rtol=1e-12, atol=0)
+    counts = []
+    march(fact, 3, progress=SimpleNamespace(update=counts.append))
+    assert counts == [1, 1, 1]      # one step of the progress bar per cycle
     assert march(fact, 1, stages=True).stage_q.shape == (S, 3, N)
     for kw in ({"loads": np.zeros((S, 3 * N))}, {"stages": True}):
         with pytest.raises(InputError, match="factored"):
