@@ -72,6 +72,7 @@ def test_modal_maps_are_the_full_paper_maps_on_the_retained_modes(modal, full):
     eigenvectors, open and closed loop (the offsets ``v2`` included). Measured 5e-9 of each
     map's largest entry (eigenvector condition numbers reach ~1e6); tol 1e-7. A flipped
     offset sign changes ``g_cl`` by its own size."""
+    assert full.controller is modal.controller and full.plant.modes is modal.plant.modes    # the design reused
     cm = modal.plant.modes
     r = slice(0, 2 * modal.controller.n_controlled + 4)     # the 5 retained pairs
     assert modal.plant.Phi.shape[-1] == r.stop
