@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from native_model.assembly import build_model
+from native_model.assembly import assemble, build_model
 from native_model.errors import InputError
 from native_model.simulation import (
     DesignedControl,
@@ -126,6 +126,11 @@ def test_multi_step_closed_loop_is_the_factored_closed_loop(model, paper_cfg):
     maps = precompute(model, st)
     assert isinstance(maps, MapClosedLoop) and maps.sample_step is None and maps.steps_per_subinterval == 18
     _assert_poles_in_the_closed_loop_spectrum(maps)
+    # the design's midpoint systems have the settings' damping (ratio 0.012, not the configuration's 0.01)
+    N = model.n_dof
+    mid = assemble(model, (np.arange(20) + 0.5) * 2 * np.pi / 20, st.crank_speed, damping="stiffness", ratio=0.012)
+    damp = mid.M @ maps.plant.Ssys[:, :N, :N]
+    assert np.max(np.abs(damp + mid.C)) <= 1e-12 * np.max(np.abs(mid.C))
     fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
     assert isinstance(fact, FactoredClosedLoop)
     for limit in (None, 50.0):
