@@ -256,3 +256,24 @@ def test_modal_damping_series_doubles_its_harmonics_once(paper_cfg, monkeypatch)
     assert series.coefficients.shape[0] == 2 * 48 + 1 and series.error <= asm.MODAL_DAMPING_RTOL
     monkeypatch.setattr(asm, "MODAL_DAMPING_HARMONICS", 16)
     assert asm.modal_damping_series(build_model(paper_cfg)) is None
+
+
+def test_modal_damping_without_a_series_is_the_eigen_decomposition_of_m_and_k(paper_cfg):
+    """The free linkage has rigid-body modes, so no Fourier series (None): ``modal_damping_at``
+    then decomposes M and K_structural, formed from the coefficients when not given (as the
+    stage systems call it), and ``transposed`` gives the transposes: all equal to
+    ``modal_damping_matrix`` of the assembled M and K_structural (measured 0, the same
+    operations; tol 1e-12 of the largest entry)."""
+    from native_model.assembly import modal_damping_at, modal_damping_matrix, modal_damping_series
+    from native_model.mesh import build_mesh
+    free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
+    assert modal_damping_series(free) is None
+    th, ratio = np.array([0.3, 1.1]), 0.04
+    st = free.structure
+    co = st.coefficients(st.motion(free.fourbar, th, 0.0), 0.0)
+    ref = assemble(free, th, 0.0, damping="none")
+    want = modal_damping_matrix(ref.M, ref.K_structural, ratio)
+    tol = 1e-12 * np.abs(want).max()
+    np.testing.assert_allclose(modal_damping_at(free, th, co, ratio), want, rtol=0, atol=tol)
+    np.testing.assert_allclose(modal_damping_at(free, th, co, ratio, transposed=True),
+                               np.swapaxes(want, 1, 2), rtol=0, atol=tol)
