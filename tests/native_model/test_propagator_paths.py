@@ -231,3 +231,15 @@ def test_dense_voltages_are_the_law_at_each_sample_and_options_are_checked(model
     for kw in ({"loads": np.zeros((S, 3 * N))}, {"stages": True}):
         with pytest.raises(InputError, match="factored"):
             march(maps, 1, **kw)
+
+
+def test_settings_at_their_bounds(paper_cfg):
+    """The documented bounds are inclusive where they say so: 90-degree samples and as many
+    controlled as retained modes are accepted; a zero resolution is refused."""
+    base = _settings(paper_cfg, 8)
+    assert replace(base, resolution_deg=90.0).resolution_deg == 90.0
+    law = DesignedControl(3, 0.03, 0.3)
+    assert replace(base, retained=3, control=law).retained == 3
+    with pytest.raises(InputError) as exc:
+        replace(base, resolution_deg=0.0)
+    assert exc.value.parameter == "resolution_deg"
