@@ -115,59 +115,60 @@ def _assert_poles_in_the_closed_loop_spectrum(prop):
         assert np.max(d / np.abs(poles[k])) <= 1e-9
 
 
-def test_multi_step_closed_loop_is_the_factored_closed_loop(model, paper_cfg):
-    """20 subintervals of 18 Radau steps, the designed closed loop as maps between the
-    1-degree samples (one step each) against the factored steps with the same gains held per
-    subinterval; saturated at 50 V the clipped voltage is decided at each subinterval's start
-    and held over its 18 steps on both (99.7 % of the samples saturated; measured 9e-11 of
-    the peak, the stiff stage solves' round-off; tol 1e-9)."""
-    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg), steps_per_subinterval=18),
-                 damping_ratio=0.012)
+def _designed_and_factored(model, cfg, m):
+    """The designed closed loop of 20 subintervals of m Radau steps as explicit maps
+    (stiffness damping 0.012: the controlled modes stay below the target 0.03), and the banded
+    factored steps closed by the same gains."""
+    st = replace(_settings(cfg, 20, control=DesignedControl.of(cfg), steps_per_subinterval=m), damping_ratio=0.012)
     maps = precompute(model, st)
-    assert isinstance(maps, MapClosedLoop) and maps.sample_step is None and maps.steps_per_subinterval == 18
+    assert isinstance(maps, MapClosedLoop) and maps.plant.scheme == "radau"
     _assert_poles_in_the_closed_loop_spectrum(maps)
-    # the design's midpoint systems have the settings' damping (ratio 0.012, not the configuration's 0.01)
+    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
+    assert isinstance(fact, FactoredClosedLoop)
+    return st, maps, fact
+
+
+def _assert_same_closed_loop(st, maps, fact):
+    """One cycle of both, unsaturated and saturated at 50 V: the same saturated samples and
+    the same q, q', voltages (tol 1e-9 of the peak), sample times = crank angle / speed."""
+    for limit in (None, 50.0):
+        a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
+        np.testing.assert_array_equal(a.saturated, b.saturated)
+        for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
+            assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
+        for r in (a, b):
+            np.testing.assert_allclose(r.time * st.crank_speed, r.crank_angle, rtol=1e-14, atol=0)
+    assert 0 < np.mean(a.saturated) < 1
+
+
+def test_multi_step_closed_loop_is_the_factored_closed_loop(model, paper_cfg):
+    """18 Radau steps per subinterval: the designed closed loop as maps between the 1-degree
+    samples (one step each) against the factored steps with the same gains; saturated at 50 V
+    the clipped voltage is decided at each subinterval's start and held over its 18 steps on
+    both (99.7 % of the samples saturated; measured 9e-11 of the peak, the stiff stage solves'
+    round-off; tol 1e-9). The design's midpoint systems have the settings' damping ratio
+    (0.012, not the configuration's 0.01)."""
+    st, maps, fact = _designed_and_factored(model, paper_cfg, 18)
+    assert maps.sample_step is None and maps.steps_per_subinterval == 18
     N = model.n_dof
     mid = assemble(model, (np.arange(20) + 0.5) * 2 * np.pi / 20, st.crank_speed, damping="stiffness", ratio=0.012)
     damp = mid.M @ maps.plant.Ssys[:, :N, :N]
     assert np.max(np.abs(damp + mid.C)) <= 1e-12 * np.max(np.abs(mid.C))
-    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
-    assert isinstance(fact, FactoredClosedLoop)
-    for limit in (None, 50.0):
-        a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
-        np.testing.assert_array_equal(a.saturated, b.saturated)
-        for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
-            assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
-    assert 0 < np.mean(a.saturated) < 1
+    _assert_same_closed_loop(st, maps, fact)
 
 
 @pytest.mark.parametrize("m", [1, 2])
 def test_dense_map_closed_loop_is_the_factored_closed_loop_between_the_steps(model, paper_cfg, m):
-    """20 subintervals of m = 1 or 2 Radau steps, 1-degree samples: 18 or 9 samples inside
-    every step (no maps between samples possible), taken
-    from the collocation polynomial through the step's stage states. The designed closed loop
-    as explicit step maps (closed-loop stage maps) and the same gains given to the banded
-    factored steps (the law at every stage in Woodbury form) are the same discrete solution at
-    every sample (stiffness damping 0.012, the controlled modes below the target 0.03),
-    unsaturated and saturated at 50 V (decided at each subinterval's start, held over its m
-    steps) (the clipped voltage held, open-loop stage
-    maps; 99.7 % of the samples saturated): measured 2e-11 of the peak (the stiff stage
-    solves' round-off); tol 1e-9."""
-    st = replace(_settings(paper_cfg, 20, control=DesignedControl.of(paper_cfg), steps_per_subinterval=m),
-                 damping_ratio=0.012)
-    maps = precompute(model, st)
-    assert isinstance(maps, MapClosedLoop) and maps.sample_step is not None and maps.plant.scheme == "radau"
-    _assert_poles_in_the_closed_loop_spectrum(maps)
-    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
-    assert isinstance(fact, FactoredClosedLoop)
-    for limit in (None, 50.0):
-        a, b = march(maps, 1, limit=limit), march(fact, 1, limit=limit)
-        np.testing.assert_array_equal(a.saturated, b.saturated)
-        for x, y in ((a.q, b.q), (a.dq, b.dq), (a.voltages, b.voltages)):
-            assert np.max(np.abs(x - y)) <= 1e-9 * np.max(np.abs(y)), limit
-        for r in (a, b):    # the samples' times: crank angle = omega t
-            np.testing.assert_allclose(r.time * st.crank_speed, r.crank_angle, rtol=1e-14, atol=0)
-    assert 0 < np.mean(a.saturated) < 1
+    """m = 1 or 2 Radau steps per subinterval, 1-degree samples: 18 or 9 samples inside every
+    step (no maps between samples possible), taken from the collocation polynomial through the
+    step's stage states. The designed closed loop as explicit step maps (closed-loop stage
+    maps; saturated: the clipped voltage held over the subinterval, open-loop stage maps) and
+    the same gains on the banded factored steps (the law at every stage in Woodbury form) are
+    the same discrete solution at every sample: measured 2e-11 of the peak (the stiff stage
+    solves' round-off; tol 1e-9)."""
+    st, maps, fact = _designed_and_factored(model, paper_cfg, m)
+    assert maps.sample_step is not None
+    _assert_same_closed_loop(st, maps, fact)
 
 
 def test_factored_gains_of_the_wrong_shape_are_refused(model, paper_cfg):
@@ -210,9 +211,7 @@ def test_dense_voltages_are_the_law_at_each_sample_and_options_are_checked(model
     per cycle; the saturation flags are booleans; stage displacements are returned
     only when asked for, and stage loads or stage outputs on explicit maps are refused."""
     S, N = 20, model.n_dof
-    st = replace(_settings(paper_cfg, S, control=DesignedControl.of(paper_cfg)), damping_ratio=0.012)
-    maps = precompute(model, st)
-    fact = precompute(model, replace(st, control=GivenGains(maps.controller.Fx, maps.controller.v2)))
+    _, maps, fact = _designed_and_factored(model, paper_cfg, 1)
     for prop in (maps, fact):
         r = march(prop, 1)
         x = np.concatenate([r.dq, r.q], axis=1)
