@@ -166,6 +166,8 @@ def test_tracking_follows_each_mode_through_eigenvalue_crossings():
     cont, rep = continued_modes(sys_, 2, anchor_every=8)
     one, rep1 = continued_modes(sys_, 1, anchor_every=8)
     assert not rep.dense and not rep1.dense and len(rep1.restarted) > 0
+    # restarted: the chains whose anchor lies past the first crossing (DOF 0 no longer lowest)
+    assert all(k0[rep1.anchors[c]] > 2e4 for c in rep1.restarted)
     for cm, r in ((dense, 3), (cont, 2), (one, 1)):
         shapes = np.abs(cm.X[:, N:, 0:2 * r:2])
         np.testing.assert_allclose(shapes, np.tile(np.eye(N)[:, :r], (len(k0), 1, 1)), rtol=0, atol=1e-13)
@@ -391,3 +393,23 @@ def test_continued_modes_when_the_last_angle_is_an_anchor(count):
     dense = complex_modes(sys_)
     assert not rep.dense and rep.anchors[-1] == 24
     np.testing.assert_allclose(cm.lam, dense.lam[:, :2 * count], rtol=1e-10, atol=0)
+
+
+
+def test_an_overdamped_mode_among_the_continued_ones_sends_the_problem_to_complex_modes():
+    """Eight uncoupled DOFs, all but the first overdamped (damping ratio 2: two real
+    eigenvalues each), at five angles: asked for two pairs (within N // CONTINUE_FRACTION),
+    there is one, so continued_modes returns complex_modes' modes, reported as dense (the
+    continuation follows pairs only)."""
+    n, N = 5, 8
+    w = np.array([10.0, 20.0, 30.0, 50.0, 80.0, 130.0, 210.0, 340.0])
+    zeta = np.full(N, 2.0)
+    zeta[0] = 0.05
+    M = np.tile(np.eye(N), (n, 1, 1))
+    K, C = np.tile(np.diag(w**2), (n, 1, 1)), np.tile(np.diag(2 * zeta * w), (n, 1, 1))
+    z = np.zeros
+    sys_ = System(np.linspace(0.0, 1.0, n), 0.0, M, C, K, z((n, N)), z((n, N, 1)), z((n, 1, N)), K, "test",
+                  tuple(f"q{j}" for j in range(N)))
+    cm, rep = continued_modes(sys_, 2, anchor_every=2)
+    assert rep.dense
+    np.testing.assert_array_equal(cm.lam, complex_modes(sys_).lam)
