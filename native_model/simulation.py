@@ -949,7 +949,8 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     values, eigenvalues of the square ``H_m``). It stops when the GMRES residual is below
     `rtol` and the Ritz pair of the largest modulus has converged: with ``H_m s = theta s``,
     ``|s| = 1``, ``Phi V_m s - theta V_m s = h_{m+1,m} s_m v_{m+1}``, so its residual
-    ``|h_{m+1,m} s_m|`` is below :data:`RITZ_RTOL` ``|theta|``; or when the space is invariant.
+    ``|h_{m+1,m} s_m|`` is below :data:`RITZ_RTOL` ``|theta|``; or when the space is invariant
+    (``h_{j+1,j}`` below 1e-14 of ``|Phi v_j|``: scale-free like ``V`` and ``H``, whatever ``|y_p|``).
 
     Returns
     -------
@@ -979,6 +980,7 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
     res = 1.0
     for j in range(m):
         w = apply_Phi(V[j])
+        w_norm = np.linalg.norm(w)              # |Phi v_j|: the scale of the breakdown test
         for _ in range(2):                      # classical Gram-Schmidt, twice (re-orthogonalised)
             c = V[:j + 1] @ w
             H[:j + 1, j] += c
@@ -993,7 +995,7 @@ def krylov_periodic(apply_Phi, yp: np.ndarray, rtol: float = SHOOTING_RTOL,
         R[:j + 2, j] = r
         g[j], g[j + 1] = rot[j, 0] * g[j], -rot[j, 1] * g[j]
         res = abs(g[j + 1]) / beta              # the GMRES residual, relative
-        invariant, last = H[j + 1, j] <= 1e-14 * beta, j == m - 1
+        invariant, last = H[j + 1, j] <= 1e-14 * w_norm, j == m - 1
         if res <= rtol or invariant or last:    # the Ritz values only once they can end it
             ritz, s = np.linalg.eig(H[:j + 1, :j + 1])
             top = np.argmax(np.abs(ritz))

@@ -23,11 +23,13 @@ def _contraction(n=40, seed=11):
     return X @ A @ np.linalg.inv(X), rng.standard_normal(n)
 
 
-@pytest.mark.parametrize("scale", [1e-12, 1e-6, 1.0, 1e6])
+@pytest.mark.parametrize("scale", [1e-12, 1e-6, 1.0, 1e6, 1e18])
 def test_periodic_solve_meets_its_relative_residual_and_counts_its_cycles(scale):
     """For ``y_p`` of any size: the true residual ``|(I - Phi) y0 - y_p|`` is within
-    SHOOTING_RTOL of ``|y_p|`` (measured 3e-11 relative at all four scales; the GMRES
-    residual is the stopping test, up to the round-off of the recurrence: tol 2 SHOOTING_RTOL),
+    SHOOTING_RTOL of ``|y_p|`` (measured 3.1e-11 relative at all five scales, 11 cycles each;
+    at 1e18 a breakdown test measured against ``|y_p|`` instead of ``|Phi v_j|`` stopped at
+    the first vector with a residual of order one; the GMRES residual is the stopping test,
+    up to the round-off of the recurrence: tol 2 SHOOTING_RTOL),
     the reported dimension is the number of applications of Phi (one cycle of stepping each),
     and the largest Ritz modulus is the dominant pair's 0.7 (measured 4e-12 relative; tol
     RITZ_RTOL times 1e3: the pair's eigenvalue condition number is 34). A space too small
