@@ -277,3 +277,9 @@ def test_modal_damping_without_a_series_is_the_eigen_decomposition_of_m_and_k(pa
     np.testing.assert_allclose(modal_damping_at(free, th, co, ratio), want, rtol=0, atol=tol)
     np.testing.assert_allclose(modal_damping_at(free, th, co, ratio, transposed=True),
                                np.swapaxes(want, 1, 2), rtol=0, atol=tol)
+    # with the series (the supported linkage) too, the matrices are linear in the ratio
+    model = build_model(paper_cfg)
+    co = model.structure.coefficients(model.structure.motion(model.fourbar, th, 0.0), 0.0)
+    one = modal_damping_at(model, th, co, 1.0)
+    for r in (2.0, 0.04):
+        np.testing.assert_allclose(modal_damping_at(model, th, co, r), r * one, rtol=1e-15, atol=0)

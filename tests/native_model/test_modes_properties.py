@@ -393,6 +393,8 @@ def test_continued_modes_when_the_last_angle_is_an_anchor(count):
     dense = complex_modes(sys_)
     assert not rep.dense and rep.anchors[-1] == 24
     np.testing.assert_allclose(cm.lam, dense.lam[:, :2 * count], rtol=1e-10, atol=0)
+    spectra = complex_modes(sys_, track=False).lam[np.append(rep.anchors, len(k0) - 1)]
+    np.testing.assert_allclose(rep.anchor_eigenvalues, spectra, rtol=1e-13, atol=0)
 
 
 
