@@ -58,3 +58,27 @@ def test_zero_particular_response_needs_no_cycle():
     assert y0.shape == (12,) and not np.any(y0)
     assert dim == 0 and not calls
     assert np.max(np.abs(ritz)) == 0.0
+
+
+@pytest.mark.parametrize("contraction", [1e-8, 1e-4])
+def test_periodic_solve_of_a_strongly_damped_cycle(contraction):
+    """A cycle that all but erases its start state (``Phi`` scaled by 1e-8 or 1e-4: multipliers
+    7e-9 or 7e-5): the periodic state still meets the relative residual and the dominant
+    multiplier is the scaled 0.7 (measured 1e-16 and 3e-16 relative residual, 11 cycles; the
+    Arnoldi breakdown test is relative to ``|Phi v_j|``, so a small ``|Phi v_j|`` is no
+    breakdown)."""
+    Phi, yp = _contraction()
+    Phi = contraction * Phi
+    y0, ritz, dim = krylov_periodic(lambda y: Phi @ y, yp)
+    assert np.linalg.norm(y0 - Phi @ y0 - yp) <= 2 * SHOOTING_RTOL * np.linalg.norm(yp)
+    assert np.max(np.abs(ritz)) == pytest.approx(0.7 * contraction, rel=1e3 * RITZ_RTOL)
+
+
+def test_periodic_solve_may_use_its_whole_space():
+    """With ``max_dim`` equal to the dimension an unlimited solve needs, the solve succeeds
+    with the same periodic state (the last allowed vector is used, not refused)."""
+    Phi, yp = _contraction()
+    y0, _, dim = krylov_periodic(lambda y: Phi @ y, yp)
+    y1, _, dim1 = krylov_periodic(lambda y: Phi @ y, yp, max_dim=dim)
+    assert dim1 == dim
+    np.testing.assert_array_equal(y1, y0)
