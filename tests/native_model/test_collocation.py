@@ -322,3 +322,35 @@ def test_model_step_maps_equal_the_maps_of_the_assembled_matrices(paper_cfg, dam
         x, y = getattr(got, a), getattr(want, a)
         assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), a
     assert np.abs(got.g[1:] - want.g[:-1]).max() > 1e-2 * np.abs(want.g).max()
+
+
+def test_stage_systems_without_a_workspace_are_those_built_in_one(paper_cfg):
+    """The workspace of :func:`~native_model.stage_systems.stage_systems` is storage only: the
+    stage matrices and right-hand sides built without one (fresh memory) are bitwise those
+    built in a caller's buffer of the documented size, for both damping models."""
+    from native_model.stage_systems import stage_system_columns, stage_systems
+    model = build_model(paper_cfg)
+    w = paper_cfg.operation.crank_speed
+    h = 2 * np.pi / w / 720
+    angles = w * h * (np.arange(5)[:, None] + RADAU_C[None, :])
+    N, na = model.n_dof, len(paper_cfg.actuators)
+    for damping in ("modal", "stiffness"):
+        work = np.full((5, 3 * N * (3 * N + stage_system_columns(N, na))), np.nan)
+        fresh = stage_systems(model, angles, w, h, damping, None)
+        given = stage_systems(model, angles, w, h, damping, None, work)
+        for x, y in zip(fresh, given):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_pieces_per_subinterval_are_the_samples_on_step_boundaries():
+    """``p = samples / S`` pieces per gain subinterval only when every sample falls on a step
+    boundary: the samples a whole multiple of S, at least one per subinterval, and p dividing
+    the m steps; otherwise None (the per-step path)."""
+    from native_model.subinterval_maps import pieces_per_subinterval
+    assert pieces_per_subinterval(360, 8, 360) == 1         # one sample per subinterval
+    assert pieces_per_subinterval(180, 8, 360) == 2
+    assert pieces_per_subinterval(90, 8, 360) == 4
+    assert pieces_per_subinterval(120, 6, 360) == 3
+    assert pieces_per_subinterval(100, 6, 360) is None      # 3.6 samples per subinterval
+    assert pieces_per_subinterval(720, 8, 360) is None      # fewer samples than subintervals
+    assert pieces_per_subinterval(90, 6, 360) is None       # 4 pieces do not divide 6 steps
