@@ -33,7 +33,7 @@ test: lint
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not exudyn and not slow"
 
-# Mutation testing of the physics modules (not CI: hours for all ~4700 mutants on 2 cores).
+# Mutation testing of the physics modules (not CI: hours for all ~10 000 mutants on 2 cores).
 # MUTANTS restricts the run to mutant names (globs), e.g. MUTANTS='native_model.control.*'.
 MUTANTS ?=
 mutation: $(STAMP)
