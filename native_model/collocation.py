@@ -242,6 +242,19 @@ def _block_entries(rows: np.ndarray, cols: np.ndarray, N: int, blocks: list):
     return R, Cc
 
 
+def stage_blocks(M, C, K, h: float) -> tuple:
+    """The blocks of a Radau step's stage system as combinations of the stage matrices
+    ``M_i, C_i, K_i`` (S, 3, k: coefficients on a lincomb's terms or pattern values alike, the
+    relation is linear): ``J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i`` (S, 3, 3, k) and
+    the negated state blocks ``-L_i0 = -(C_i + h c_i K_i)``, ``-L_i1 = -K_i`` (S, 3, 2, k)."""
+    J = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
+    J[:, np.arange(3), np.arange(3)] += M
+    L = np.empty(C.shape[:2] + (2,) + C.shape[2:])
+    np.negative(C + h * RADAU_C[None, :, None] * K, out=L[:, :, 0])
+    np.negative(K, out=L[:, :, 1])
+    return J, L
+
+
 #: Steps per batch of :meth:`FactoredSteps.build` (values, band storage and factors of a batch
 #: while they are in cache).
 FACTOR_CHUNK = 8
@@ -323,13 +336,7 @@ class FactoredSteps:
         new = (3 * rank[None, :] + np.arange(3)[:, None]).ravel()      # stage-major -> banded
         order = np.argsort(new)
         kl = int(3 * np.max(np.abs(rank[rows] - rank[cols])) + 2)
-        # coefficients of the blocks J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i and
-        # -L_i0 = -(C_i + h c_i K_i), -L_i1 = -K_i, on the lincomb's terms
-        coJ = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
-        coJ[:, np.arange(3), np.arange(3)] += M
-        coL = np.empty((S, 3, 2, nt))
-        np.negative(C + h * RADAU_C[None, :, None] * K, out=coL[:, :, 0])
-        np.negative(K, out=coL[:, :, 1])
+        coJ, coL = stage_blocks(M, C, K, h)              # the blocks' coefficients on the lincomb's terms
         # what each entry of a batch of m steps reads from the products' entries (e, 9 s +
         # block) and (e, 6 s + block): the band storage of each step, column-major (3 kl + 1, n)
         # (LAPACK's, ku = kl for the fill), zero off the pattern (a trailing zero entry); the

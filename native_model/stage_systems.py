@@ -25,12 +25,11 @@ from native_model.collocation import (
     RADAU_C,
     StepMaps,
     solve_stage_systems,
+    stage_blocks,
     stage_state_maps,
     step_maps,
 )
 from native_model.errors import InputError, NumericalError
-
-_A2 = RADAU_A @ RADAU_A
 
 
 def stage_system_columns(N: int, n_a: int) -> int:
@@ -94,18 +93,8 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     # sparse blocks: J_ij = sum_t W_ijt {M, C, K}_i, -(C_i + h c_i K_i), -K_i
     basis, pos = _layout(model)
     mck = (np.stack([co["M"], co["C"], co["K"]], axis=1).reshape(S * 9, nt) @ basis).reshape(S, 3, 3, -1)
-    vals = np.empty((S, 15, mck.shape[-1]))
-    for i in range(3):
-        for j in range(3):
-            v = vals[:, 3 * i + j]
-            np.multiply(mck[:, i, 1], h * RADAU_A[i, j], out=v)
-            v += (h * h * _A2[i, j]) * mck[:, i, 2]
-            if i == j:
-                v += mck[:, i, 0]
-        np.multiply(mck[:, i, 2], -h * RADAU_C[i], out=vals[:, 9 + i])
-        vals[:, 9 + i] -= mck[:, i, 1]
-        np.negative(mck[:, i, 2], out=vals[:, 12 + i])
-    vals = vals.reshape(S, -1)
+    J, L = stage_blocks(mck[:, :, 0], mck[:, :, 1], mck[:, :, 2], h)   # pattern values of the 15 blocks
+    vals = np.concatenate([J.reshape(S, -1), L.transpose(0, 2, 1, 3).reshape(S, -1)], axis=1)
     buf = np.empty((S, n3 * (n3 + ncol))) if work is None else work[:S]
     Jt = buf[:, :n3 * n3].reshape(S, n3, n3)
     Rt = buf[:, n3 * n3:].reshape(S, ncol, n3)
