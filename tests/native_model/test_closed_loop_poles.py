@@ -14,7 +14,7 @@ S = 20
 def test_closed_loop_poles_and_uncontrolled_damping_are_those_of_the_full_closed_loop(paper_cfg):
     """Paper mesh and controller, 20 subintervals: every reported pole (retained modes, the
     controlled ones moved) is an eigenvalue of the full closed loop at its subinterval
-    (measured 8.3e-12 relative, tol 1e-9), and the smallest damping ratio of the modes left
+    (measured 8.3e-12 relative, eigvals' round-off of the non-normal closed loop; tol 1e-10), and the smallest damping ratio of the modes left
     uncontrolled is the full spectrum's less the controller's poles, at the subintervals the
     function samples (every 10th; measured equal to 8e-16)."""
     prop = precompute(build_model(paper_cfg), Propagation.of(paper_cfg, S, control=True, path="full", scheme="paper"))
@@ -24,7 +24,7 @@ def test_closed_loop_poles_and_uncontrolled_damping_are_those_of_the_full_closed
     for k in range(S):
         full = np.linalg.eigvals(prop.plant.Ssys[k] + prop.plant.Ainv_D[k] @ prop.Fy[k])
         _, c = linear_sum_assignment(np.abs(poles[k][:, None] - full[None, :]))
-        assert np.max(np.abs(poles[k] - full[c]) / np.abs(poles[k])) <= 1e-9, k
+        assert np.max(np.abs(poles[k] - full[c]) / np.abs(poles[k])) <= 1e-10, k
         if k % 10 == 0:
             _, cc = linear_sum_assignment(np.abs(prop.controller.closed_poles[k][:, None] - full[None, :]))
             rest = np.delete(full, cc)
@@ -37,15 +37,15 @@ def test_closed_loop_poles_and_uncontrolled_damping_are_those_of_the_full_closed
 def test_modal_closed_loop_maps_have_the_closed_loop_poles_and_project_onto_the_modes(paper_cfg):
     """The paper's modal path, closed by its controller: each subinterval's closed-loop map is
     ``exp((Lambda + Pi F) dt)``, so its eigenvalues are ``exp(p dt)`` of the closed-loop poles
-    (the controller's placed poles and the other modes' open-loop ones; measured 8e-15
-    relative, tol 1e-10); and a physical start state equal to a retained mode's shape at
+    (the controller's placed poles and the other modes' open-loop ones; measured 8.3e-15
+    relative, eigvals' round-off; tol 1e-13); and a physical start state equal to a retained mode's shape at
     angle 0 projects onto that mode alone (bi-orthogonality; measured 4.5e-12, tol 1e-9)."""
     prop = precompute(build_model(paper_cfg), Propagation.of(paper_cfg, S, control=True, path="modal"))
     poles = closed_loop_poles(prop)
     for k in range(S):
         mu, want = np.linalg.eigvals(prop.Phi_cl[k]), np.exp(poles[k] * prop.dt)
         _, c = linear_sum_assignment(np.abs(want[:, None] - mu[None, :]))
-        assert np.max(np.abs(mu[c] - want) / np.abs(want)) <= 1e-10, k
+        assert np.max(np.abs(mu[c] - want) / np.abs(want)) <= 1e-13, k
     plant = prop.plant
     n = plant.Phi.shape[-1]
     for r in (0, 3, n - 1):

@@ -32,7 +32,8 @@ def test_periodic_solve_meets_its_relative_residual_and_counts_its_cycles(scale)
     up to the round-off of the recurrence: tol 2 SHOOTING_RTOL),
     the reported dimension is the number of applications of Phi (one cycle of stepping each),
     and the largest Ritz modulus is the dominant pair's 0.7 (measured 4e-12 relative; tol
-    RITZ_RTOL times 1e3: the pair's eigenvalue condition number is 34). A space too small
+    40 RITZ_RTOL: the Ritz residual test's RITZ_RTOL times the pair's eigenvalue condition
+    number, 34). A space too small
     for the residual is reported at every scale."""
     Phi, yp = _contraction()
     yp = scale * yp
@@ -46,7 +47,7 @@ def test_periodic_solve_meets_its_relative_residual_and_counts_its_cycles(scale)
     res = np.linalg.norm(y0 - Phi @ y0 - yp) / np.linalg.norm(yp)
     assert res <= 2 * SHOOTING_RTOL, res
     assert dim == len(calls) and 0 < dim < Phi.shape[0]
-    assert np.max(np.abs(ritz)) == pytest.approx(0.7, rel=1e3 * RITZ_RTOL)
+    assert np.max(np.abs(ritz)) == pytest.approx(0.7, rel=40 * RITZ_RTOL)
     with pytest.raises(NumericalError, match="did not converge"):
         krylov_periodic(apply, yp, max_dim=3)
 
@@ -65,13 +66,14 @@ def test_periodic_solve_of_a_strongly_damped_cycle(contraction):
     """A cycle that all but erases its start state (``Phi`` scaled by 1e-8 or 1e-4: multipliers
     7e-9 or 7e-5): the periodic state still meets the relative residual and the dominant
     multiplier is the scaled 0.7 (measured 1e-16 and 3e-16 relative residual, 11 cycles; the
+    modulus 4e-12 relative, tol as above; the
     Arnoldi breakdown test is relative to ``|Phi v_j|``, so a small ``|Phi v_j|`` is no
     breakdown)."""
     Phi, yp = _contraction()
     Phi = contraction * Phi
     y0, ritz, dim = krylov_periodic(lambda y: Phi @ y, yp)
     assert np.linalg.norm(y0 - Phi @ y0 - yp) <= 2 * SHOOTING_RTOL * np.linalg.norm(yp)
-    assert np.max(np.abs(ritz)) == pytest.approx(0.7 * contraction, rel=1e3 * RITZ_RTOL)
+    assert np.max(np.abs(ritz)) == pytest.approx(0.7 * contraction, rel=40 * RITZ_RTOL)
 
 
 def test_periodic_solve_may_use_its_whole_space():
