@@ -48,13 +48,13 @@ def _state(r):
     return np.concatenate([r.dq, r.q], axis=1)
 
 
-def _assert_cap_is_the_iterations_allowed(monkeypatch, solve, n):
+def _assert_cap_is_the_iterations_allowed(monkeypatch, solve, n, match="fixed-point iterations"):
     """`solve` converges in n fixed-point iterations with a cap of n and is reported as not
-    converging (NumericalError) with a cap of n - 1."""
+    converging (NumericalError matching `match`) with a cap of n - 1."""
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
     assert solve().iterations == [n]
     monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
-    with pytest.raises(NumericalError, match="fixed-point iterations"):
+    with pytest.raises(NumericalError, match=match):
         solve()
 
 
@@ -283,11 +283,7 @@ def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(mo
     monkeypatch.setattr(gs, "march", lambda *a, **k: passes.append(1) or march(*a, **k))
     n = gs.dynamic_transient(qs, 1).iterations[0]
     assert n == len(passes) and n > 2                       # one march of the cycle per pass
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n)
-    assert gs.dynamic_transient(qs, 1).iterations == [n]
-    monkeypatch.setattr(gs, "FIXED_POINT_MAX", n - 1)
-    with pytest.raises(NumericalError, match="transient cycle"):
-        gs.dynamic_transient(qs, 1)
+    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_transient(qs, 1), n, "transient cycle")
 
 
 def test_fixed_point_is_the_model_with_its_own_strains_at_one_step_size(model, steady):
