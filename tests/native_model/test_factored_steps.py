@@ -136,38 +136,6 @@ def test_dense_output_check_sees_samples_on_the_wrong_step(stiff):
     assert _dense_output_mismatch(bad, np.zeros(prop.n_states)) > 1e-3
 
 
-def _random_contraction(n=30, seed=3):
-    """A non-normal Phi with spectral radius 0.6 (a few dominant eigenvalues, the rest small)."""
-    rng = np.random.default_rng(seed)
-    X = rng.standard_normal((n, n))
-    lam = np.concatenate([[0.6, -0.5, 0.4], 0.05 * rng.standard_normal(n - 3)])
-    return X @ np.diag(lam) @ np.linalg.inv(X), rng.standard_normal(n)
-
-
-def test_krylov_periodic_solves_the_fixed_point_problem():
-    """GMRES (Givens-rotated Arnoldi) on a small non-normal contraction: the state equals the
-    dense solve of (I - Phi) y0 = y_p within SHOOTING_RTOL times the condition of I - Phi
-    (2.4e3 here: 3e-7; measured 1e-13), and the largest Ritz modulus is the spectral radius
-    0.6 (measured 5e-11 relative; RITZ_RTOL times the eigenvalue's condition)."""
-    Phi, yp = _random_contraction()
-    y0, ritz, dim = sim.krylov_periodic(lambda y: Phi @ y, yp)
-    ref = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
-    assert np.max(np.abs(y0 - ref)) <= 3e-7 * np.max(np.abs(ref))
-    assert np.max(np.abs(ritz)) == pytest.approx(0.6, rel=1e-7)
-    assert dim < Phi.shape[0]
-
-
-def test_krylov_check_sees_a_wrong_operator_and_a_short_space():
-    """The same comparison fails for the transposed operator, and a Krylov space too small
-    for the residual is reported, not returned."""
-    Phi, yp = _random_contraction()
-    y0, _, _ = sim.krylov_periodic(lambda y: Phi.T @ y, yp)
-    ref = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
-    assert np.max(np.abs(y0 - ref)) > 1e-3 * np.max(np.abs(ref))
-    with pytest.raises(sim.NumericalError, match="did not converge"):
-        sim.krylov_periodic(lambda y: Phi @ y, yp, max_dim=3)
-
-
 def _cycle_mismatch(cycled: FactoredOpenLoop, stepped: FactoredOpenLoop, x: np.ndarray) -> float:
     """Largest difference between ``cycled.steps.cycle`` (the two-buffer loop) and stepping
     ``stepped.steps.advance`` through a cycle, with and without the load."""

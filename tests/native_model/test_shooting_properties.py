@@ -84,3 +84,16 @@ def test_periodic_solve_may_use_its_whole_space():
     y1, _, dim1 = krylov_periodic(lambda y: Phi @ y, yp, max_dim=dim)
     assert dim1 == dim
     np.testing.assert_array_equal(y1, y0)
+
+
+def test_periodic_state_is_the_dense_solve():
+    """The periodic state equals the dense solve of ``(I - Phi) y0 = y_p`` within SHOOTING_RTOL
+    times the condition number of ``I - Phi`` (2.2e3 here: tol 2.2e-7 of the largest entry;
+    measured 6e-12); the same comparison fails for the transposed operator (off by 2.8)."""
+    Phi, yp = _contraction()
+    ref = np.linalg.solve(np.eye(Phi.shape[0]) - Phi, yp)
+    bound = SHOOTING_RTOL * np.linalg.cond(np.eye(Phi.shape[0]) - Phi) * np.max(np.abs(ref))
+    y0, _, _ = krylov_periodic(lambda y: Phi @ y, yp)
+    assert np.max(np.abs(y0 - ref)) <= bound
+    wrong, _, _ = krylov_periodic(lambda y: Phi.T @ y, yp)
+    assert np.max(np.abs(wrong - ref)) > 1e3 * bound
