@@ -195,8 +195,9 @@ def test_pole_bookkeeping_needs_a_designed_controller(modal):
 def test_min_uncontrolled_damping_over_every_subinterval(modal, full):
     """``every=1`` samples every subinterval: the smallest damping ratio of the uncontrolled
     modes equals the full closed loop's spectrum (less the controller's poles) minimised over
-    all 20 subintervals (measured 6e-15; tol 1e-12), for the modal and the full path.
-    The minimum is at subinterval 19 (odd, not 0: a coarser sampling misses it by 6.5e-6)."""
+    all 20 subintervals (measured 6e-15; tol 1e-12), for the modal and the full path, and by
+    default over every 10th. The minimum is at subinterval 19 (odd, not 0: a coarser sampling
+    misses it by 6.5e-6)."""
     d = np.empty(S)
     for k in range(S):
         spec = np.linalg.eigvals(full.plant.Ssys[k] + full.plant.Ainv_D[k] @ full.Fy[k])
@@ -206,6 +207,7 @@ def test_min_uncontrolled_damping_over_every_subinterval(modal, full):
     assert np.argmin(d) % 2 == 1
     for prop in (modal, full):
         assert abs(min_uncontrolled_damping(prop, every=1) - d.min()) <= 1e-12
+        assert abs(min_uncontrolled_damping(prop) - d[::10].min()) <= 1e-12   # the default: every 10th
 
 
 def test_min_uncontrolled_damping_removes_the_controlled_pair_not_a_neighbour():
