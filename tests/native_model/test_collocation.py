@@ -64,7 +64,8 @@ def _manufactured_errors(n, T=2.0, v=0.7):
 def test_manufactured_solution_converges_at_order_five():
     """Fitted order of the end-point error 5 (Radau IIA, s = 3: 2s - 1), of the dense output
     between step points 4 (the collocation polynomial, s + 1). Tolerances: +-0.4 on the
-    fitted slopes (measured 5.0 and 4.0 over these step counts)."""
+    fitted slopes (measured 4.99 and 4.38 over these step counts: the dense output is still
+    pre-asymptotic at 80 steps, above its order 4)."""
     ns = np.array([10, 20, 40, 80])
     errs = np.array([_manufactured_errors(n) for n in ns])
     end_rate = -np.polyfit(np.log(ns), np.log(errs[:, 0]), 1)[0]
