@@ -57,7 +57,7 @@ from native_model.periodic_plant import (
     sensor_output,
     strain_energy_factor,
 )
-from native_model.simulation import Propagation, coupler_midpoint_operator, march, precompute
+from native_model.simulation import Propagation, march, precompute
 
 
 @dataclass(frozen=True)
@@ -278,7 +278,7 @@ def nonlinear_cycle(base, subintervals: int, v: np.ndarray):
     gains = (np.zeros((subintervals, na, 2 * base.n_dof)), np.repeat(v, subintervals // Sc, axis=0))
     sol = dynamic_steady_state(base, subintervals, control=True, gains=gains)
     r = sol.result.response
-    mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(base, np.mod(r.crank_angle, 2 * np.pi)), r.q)
+    mid = np.einsum("nij,nj->ni", base.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi)), r.q)
     return sol, _joint(mid)
 
 
@@ -622,7 +622,7 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
                                                       gains=paper_gains_on(d, plant.model)))
         r = march(prop, st.cycles, lim)
         # the response's own sample grid (boundaries or dense output)
-        Cq = coupler_midpoint_operator(plant.model, np.mod(r.crank_angle, 2 * np.pi))
+        Cq = plant.model.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi))
         mid = np.einsum("nij,nj->ni", Cq, r.q)
         v, sat, t_paper = r.voltages, r.saturated, r.time
 

@@ -27,14 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from crosscheck.metrics import lag_by_xcorr, nrmse, pair_modes, peak_difference, richardson_limit
-from native_model.assembly import build_model, point_displacement
+from native_model.assembly import build_model
 from native_model.cycle_metrics import cycle_metrics, last_cycle, peak_rms
 from native_model.errors import InputError, NumericalError
 from native_model.geometric import FIXED_POINT_TOL, QuasiStaticSteps, dynamic_steady_cycle, dynamic_transient
 from native_model.mesh import build_mesh, common_dofs, link_stations, mesh_from_stations
 from native_model.modes import frozen_modes as native_frozen_modes
 from native_model.parameters import Config, with_overrides
-from native_model.simulation import Propagation, march, precompute, sensor_voltage_operator, steady_state
+from native_model.simulation import Propagation, march, precompute, steady_state
 
 
 @dataclass(frozen=True)
@@ -173,17 +173,12 @@ def _native_steady(cfg: Config, mesh, steps: int) -> dict:
     prop, ss, fixed = native_steady_cycle(model, steps)
     per = prop.samples_per_cycle
     ang = np.arange(per) * 2 * np.pi / per
-    mid = coupler_midpoint(model, ss.response.q[:-1], ang)
-    vs = np.einsum("nij,nj->ni", sensor_voltage_operator(model, ang), ss.response.q[:-1])
+    mid = model.outputs.coupler_midpoint.displacement(ss.response.q[:-1], ang)
+    vs = np.einsum("nij,nj->ni", model.outputs.sensor_voltages.sampled(per), ss.response.q[:-1])
     T = cfg.operation.period
     return {"time": np.arange(per) * T / per, "coupler_mid": mid, "sensor_voltages": vs,
             "floquet_max_abs": ss.floquet_max_abs, "dof": model.n_dof, "fixed_point": fixed,
             "steps": steps, "timing_s": {"steady_cycle_cpu": time.process_time() - t0}}
-
-
-def coupler_midpoint(model, q: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Elastic (X, Y) of the coupler midpoint (n, 2) of displacements `q` (n, N) at `angles`."""
-    return point_displacement(model, q, "coupler", 0.5 * model.cfg.links.coupler.length, angles)
 
 
 def _exudyn_last_cycle(cfg: Config, mesh, cycles: int, steps: int, feedback=None,
@@ -547,7 +542,7 @@ def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
             r = march(p, n, lim)
         per = (r.q.shape[0] - 1) // n  # response samples per cycle (the scheme's output grid)
         ang = (np.arange(r.q.shape[0]) % per) * 2 * np.pi / per
-        mid = coupler_midpoint(plant, r.q, ang)
+        mid = plant.outputs.coupler_midpoint.displacement(r.q, ang)
         out[name] = {"time": r.time, "signal": np.concatenate([mid, r.voltages], axis=1),
                      "saturated_fraction": float(np.mean(r.saturated[:-1])), "fixed_point": fixed}
     out["cpu_s"] = time.process_time() - c0

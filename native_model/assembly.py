@@ -21,6 +21,7 @@ functions of the crank angle through each link's angle, rate and acceleration
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
@@ -43,6 +44,9 @@ from native_model.lincomb import (
 from native_model.mesh import Mesh, build_mesh
 from native_model.parameters import Config, beam_section, layer_faces, patch_section
 
+if TYPE_CHECKING:
+    from native_model.output_operators import OutputOperators
+
 
 @dataclass(frozen=True)
 class LinkageModel:
@@ -61,6 +65,10 @@ class LinkageModel:
         Per element, the global sensor index of each row of its ``d_s``.
     structure : Structure
         The system matrices as linear combinations of constant sparse matrices.
+    outputs : OutputOperators
+        The output operators (coupler midpoint, sensor voltages) of the mesh, kinematics and
+        structure (:mod:`native_model.output_operators`), formed with the model (also with
+        one derived from it by ``dataclasses.replace``).
     cache : dict
         Quantities derived from the model once and reused (e.g. :func:`modal_damping_series`).
     """
@@ -72,7 +80,13 @@ class LinkageModel:
     actuator_of: tuple
     sensor_of: tuple
     structure: "Structure"
+    outputs: "OutputOperators" = field(init=False, compare=False, repr=False)
     cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        from native_model.output_operators import OutputOperators  # builds on this module
+        object.__setattr__(self, "outputs", OutputOperators.of(self.mesh, self.fourbar, self.structure,
+                                                               self.cfg.links.coupler.length))
 
     @property
     def n_dof(self) -> int:
@@ -294,9 +308,24 @@ class Structure:
         lb["P_tan"].coefficients(out["P"], -al, th)
         out["D_a"] = np.zeros((n, self.actuator.n_terms))
         self.actuator_block.coefficients(out["D_a"], one, th)
-        out["D_s"] = np.zeros((n, self.sensor_t.n_terms))
-        self.sensor_block.coefficients(out["D_s"], one, th)
+        out["D_s"] = self.sensor_coefficients(th)
         return out
+
+    def sensor_coefficients(self, theta: np.ndarray) -> np.ndarray:
+        """Coefficients (n, n_terms) of ``D_s^T`` (on :attr:`sensor_t`) at the link angles
+        `theta` (n, links): ``d_s R`` per element (eq. 18), no other motion enters."""
+        out = np.zeros((theta.shape[0], self.sensor_t.n_terms))
+        self.sensor_block.coefficients(out, np.ones_like(theta), theta)
+        return out
+
+    def sensor_matrices(self, mo: RigidMotion) -> np.ndarray:
+        """``D_s`` (n, n_s, N) at the link angles of `mo`."""
+        th = np.stack([mo.links[ln].angle for ln in self.links], axis=1)
+        return self.sensor_dense(self.sensor_coefficients(th))
+
+    def sensor_dense(self, coefficients: np.ndarray) -> np.ndarray:
+        """``D_s`` (n, n_s, N) of the coefficients of :meth:`sensor_coefficients`."""
+        return np.swapaxes(self.sensor_t.dense(coefficients), 1, 2)
 
 
 def build_structure(mesh: Mesh, constants, actuator_of, sensor_of, n_actuators: int,
@@ -378,7 +407,7 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None
     if damping == "modal":
         C = C + modal_damping_at(model, mo.crank_angle, co, ratio, M, Kst)
     sys_ = System(mo.crank_angle, float(omega), M, C, K, st.load.dense(co["P"])[..., 0],
-                  st.actuator.dense(co["D_a"]), np.swapaxes(st.sensor_t.dense(co["D_s"]), 1, 2),
+                  st.actuator.dense(co["D_a"]), st.sensor_dense(co["D_s"]),
                   Kst, damping, model.dof_names)
     for name in ("M", "C", "K", "P"):
         if not np.all(np.isfinite(getattr(sys_, name))):
@@ -512,27 +541,3 @@ def frozen_frequencies_rad(model: LinkageModel, crank_angle) -> np.ndarray:
     return np.stack([np.sqrt(np.clip(scipy.linalg.eigvalsh(K, M), 0, None))
                      for K, M in zip(sys_.K_structural, sys_.M)])
 
-
-def point_displacement(model: LinkageModel, q: np.ndarray, link: str, s: float,
-                       crank_angle) -> np.ndarray:
-    """Elastic displacement (X, Y) of the point at station `s` of `link` (Hermite interpolation).
-
-    ``q`` has shape (n, N) or (N,) for the same number n of crank angles (rigid link angle
-    needed to rotate into the element frame). Returns shape (n, 2).
-    """
-    q = np.atleast_2d(q)
-    th1 = np.atleast_1d(np.asarray(crank_angle, dtype=float))
-    el, x = model.mesh.element_at(link, s)
-    e = model.mesh.elements.index(el)
-    dofs = model.mesh.element_dofs[e]
-    qe = np.concatenate([q, np.zeros((q.shape[0], 1))], axis=1)[:, dofs]
-    theta = model.fourbar.links(th1, 0.0)[link].angle
-    R = rotation(theta)
-    d = np.einsum("nij,nj->ni", R, qe)
-    xi, L = x / el.length, el.length
-    U = (1 - xi) * d[:, 0] + xi * d[:, 3]
-    h1, h2 = 1 - 3 * xi**2 + 2 * xi**3, L * (xi - 2 * xi**2 + xi**3)
-    h3, h4 = 3 * xi**2 - 2 * xi**3, L * (-xi**2 + xi**3)
-    V = h1 * d[:, 1] + h2 * d[:, 2] + h3 * d[:, 4] + h4 * d[:, 5]
-    c, sn = np.cos(theta), np.sin(theta)
-    return np.stack([c * U - sn * V, sn * U + c * V], axis=1)

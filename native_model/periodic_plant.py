@@ -23,7 +23,7 @@ import numpy as np
 
 from native_model.assembly import LinkageModel, assemble
 from native_model.errors import InputError, NumericalError
-from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, sensor_voltage_operator
+from native_model.simulation import Propagation, precompute
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def _on_state(Cq: np.ndarray) -> np.ndarray:
 
 def midpoint_output(model: LinkageModel, S: int) -> np.ndarray:
     """``(S, 2, 2N)``: coupler midpoint elastic (X, Y) from the state at each boundary, m."""
-    return _on_state(coupler_midpoint_operator(model, boundary_angles(S)))
+    return _on_state(model.outputs.coupler_midpoint.at(boundary_angles(S)))
 
 
 def nodal_translation_output(model: LinkageModel, S: int) -> np.ndarray:
@@ -95,7 +95,7 @@ def nodal_translation_output(model: LinkageModel, S: int) -> np.ndarray:
 
 def sensor_output(model: LinkageModel, S: int) -> np.ndarray:
     """``(S, n_s, 2N)``: PVDF sensor voltages ``D_s q`` at each boundary, V."""
-    return _on_state(sensor_voltage_operator(model, boundary_angles(S)))
+    return _on_state(model.outputs.sensor_voltages.at(boundary_angles(S)))
 
 
 def strain_energy_factor(model: LinkageModel, S: int) -> np.ndarray:

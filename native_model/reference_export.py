@@ -28,9 +28,7 @@ from native_model.modes import complex_modes, frozen_modes
 from native_model.parameters import Config
 from native_model.simulation import (
     Propagation,
-    coupler_midpoint_operator,
     precompute,
-    sensor_voltage_operator,
     steady_state,
 )
 from native_model.terms import assembled_terms, element_terms, term_constants
@@ -170,8 +168,8 @@ def response_stage(model: LinkageModel, S: int) -> dict:
     """Steady uncontrolled and controlled (unsaturated, monodromy) cycles, S+1 boundaries."""
     prop = precompute(model, Propagation.of(model.cfg, S, control=True, scheme="paper"))  # outputs at the S + 1 boundaries
     bnd = np.arange(S + 1) * 2 * np.pi / S
-    Cmid = coupler_midpoint_operator(model, bnd)
-    Ds = sensor_voltage_operator(model, bnd)
+    Cmid = model.outputs.coupler_midpoint.at(bnd)
+    Ds = model.outputs.sensor_voltages.at(bnd)
     out = {"responses.time": np.arange(S + 1) * prop.dt}
     for name, on in (("uncontrolled", False), ("controlled", True)):
         ss = steady_state(prop if on else prop.open_loop)

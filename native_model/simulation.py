@@ -50,7 +50,6 @@ from native_model.assembly import (
     DAMPING_MODELS,
     LinkageModel,
     assemble,
-    point_displacement,
     stiffness_damping_coefficient,
 )
 from native_model.collocation import (
@@ -1079,24 +1078,3 @@ def min_uncontrolled_damping(prop: MapClosedLoop | ModalClosedLoop, every: int =
         out = min(out, float(np.min(-rest.real / np.abs(rest))))
     return out
 
-
-def coupler_midpoint_operator(model: LinkageModel, angles: np.ndarray) -> np.ndarray:
-    """Matrices (n, 2, N) mapping q to the coupler midpoint's elastic (X, Y) at `angles`.
-
-    An output operator of the model: it depends on the mesh and the kinematics only, not on a
-    propagation setting (as :func:`sensor_voltage_operator`)."""
-    N = model.n_dof
-    s = 0.5 * model.cfg.links.coupler.length
-    out = np.empty((len(angles), 2, N))
-    eye = np.eye(N)
-    for j in range(N):
-        out[:, :, j] = point_displacement(model, np.tile(eye[j], (len(angles), 1)), "coupler", s, angles)
-    return out
-
-
-def sensor_voltage_operator(model: LinkageModel, angles: np.ndarray) -> np.ndarray:
-    """Matrices (n, n_s, N) mapping q to the sensor voltages ``D_s q`` (V) at `angles`.
-
-    An output operator of the model: ``D_s`` depends on the link angles only (eq. 18), so it
-    is taken at zero crank speed without damping; no propagation setting enters."""
-    return assemble(model, angles, 0.0, damping="none").D_s

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from native_model.assembly import LinkageModel, assemble, build_model, point_displacement
+from native_model.assembly import LinkageModel, assemble, build_model
 from native_model.errors import InputError
 
 
@@ -31,7 +31,7 @@ def static_response(cfg, crank_angle: float, actuator: str, volts: float, mesh="
         raise InputError(f"the {actuator} has no actuator patch", "actuator")
     v[idx] = volts
     q = static_displacement(model, crank_angle, v)
-    d = point_displacement(model, q, "coupler", 0.5 * cfg.links.coupler.length, [crank_angle])[0]
+    d = model.outputs.coupler_midpoint.displacement(q, [crank_angle])[0]
     th2 = model.fourbar.links([crank_angle], 0.0)["coupler"].angle[0]
     dn = -np.sin(th2) * d[0] + np.cos(th2) * d[1]
     return {"coupler_midpoint_displacement_m": d, "coupler_midpoint_transverse_m": dn, "q": q}

@@ -31,11 +31,9 @@ from native_model.simulation import (
     Propagator,
     Response,
     closed_loop_poles,
-    coupler_midpoint_operator,
     march,
     min_uncontrolled_damping,
     precompute,
-    sensor_voltage_operator,
     steady_state,
 )
 
@@ -157,17 +155,6 @@ class _Run:
     smid: np.ndarray
 
 
-def _outputs(model: LinkageModel, per: int):
-    """Coupler-midpoint and sensor operators at the `per` sample angles of one cycle (formed once
-    per model and sampling: they depend on the mesh, kinematics and sensors only)."""
-    parts = (model.mesh, model.fourbar, model.structure.sensor_t)
-    key = ("study_outputs", per) + tuple(id(p) for p in parts)
-    if key not in model.cache:
-        angles = np.arange(per) * 2 * np.pi / per
-        model.cache[key] = (parts, (coupler_midpoint_operator(model, angles), sensor_voltage_operator(model, angles)))
-    return model.cache[key][1]
-
-
 def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
     """March from rest (saturating if controlled); the steady cycle is added by :func:`_with_steady`."""
     limit = cfg.control.actuator_limit_V
@@ -178,7 +165,7 @@ def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
 def _sampled(model, cfg, prop, resp: Response, ss=None, smid=None) -> _Run:
     """`resp` of `prop` with its coupler midpoint and sensor voltages."""
     per = prop.samples_per_cycle
-    Cmid, Ds = _outputs(model, per)
+    Cmid, Ds = model.outputs.coupler_midpoint.sampled(per), model.outputs.sensor_voltages.sampled(per)
     k = np.arange(resp.q.shape[0]) % per            # the system is periodic in the angle
     mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
     vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
@@ -198,7 +185,7 @@ def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict
         raise NumericalError(f"the dynamic geometric-stiffness iteration at {S} subintervals per cycle "
                              f"failed: {exc}") from None
     per = tr.propagators.samples_per_cycle
-    smid = np.einsum("nij,nj->ni", _outputs(model, per)[0][np.arange(per + 1) % per], st.result.response.q)
+    smid = np.einsum("nij,nj->ni", model.outputs.coupler_midpoint.sampled(per)[np.arange(per + 1) % per], st.result.response.q)
     record = {"tolerance": FIXED_POINT_TOL, "converged": True,
               "transient_iterations_per_cycle": tr.iterations, "transient_strain_change": tr.change,
               "steady_iterations": st.iterations[0], "steady_strain_change": st.change[0]}
@@ -220,7 +207,7 @@ def _with_steady(model, cfg, run: _Run) -> _Run:
     """`run` with its (unsaturated) periodic steady state and that cycle's coupler midpoint."""
     ss = steady_state(run.prop)
     per = run.prop.samples_per_cycle
-    Cmid = _outputs(model, per)[0]
+    Cmid = model.outputs.coupler_midpoint.sampled(per)
     smid = np.einsum("nij,nj->ni", Cmid[np.arange(per + 1) % per], ss.response.q)
     return replace(run, ss=ss, smid=smid)
 
@@ -358,7 +345,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         if on:
             m.update(_control_metrics(cfg, p, resp, ss.response.voltages))
             if m["steady_state_saturates"]:
-                Cmid = _outputs(model, per)[0]
+                Cmid = model.outputs.coupler_midpoint.sampled(per)
                 scyc, n_more = saturated_steady_cycle(p, resp, Cmid, limit)
                 m["steady_source"] = (f"marched to a periodic cycle ({cycles + n_more} cycles in all): the "
                                       "unsaturated periodic loop exceeds the actuator limit")

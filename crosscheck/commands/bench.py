@@ -74,15 +74,14 @@ def median_times(fn, repeats: int) -> dict:
 
 def _steady_mid(cfg, mesh, steps: int, scheme: str = "radau") -> np.ndarray:
     """The uncontrolled steady coupler midpoint every degree (model built here: part of the cost)."""
-    from crosscheck.scenarios import coupler_midpoint
     from native_model.assembly import build_model
     from native_model.simulation import Propagation, precompute, steady_state
 
     model = build_model(cfg, mesh)
-    ss = steady_state(precompute(model, Propagation.of(model.cfg, steps, scheme=scheme)))
+    ss = steady_state(precompute(model, Propagation.of(cfg, steps, scheme=scheme)))
     q = ss.response.q[:-1]
     stride = q.shape[0] // 360
-    return coupler_midpoint(model, q[::stride], np.arange(360) * 2 * np.pi / 360)
+    return model.outputs.coupler_midpoint.displacement(q[::stride], np.arange(360) * 2 * np.pi / 360)
 
 
 def _relative_error(mid: np.ndarray, ref: np.ndarray) -> float:

@@ -9,7 +9,7 @@ from crosscheck.scenarios import stiffness_damped, with_geometric_stiffness
 from native_model.assembly import assemble, build_model
 from native_model.mesh import common_dofs
 from native_model.periodic_plant import boundary_angles, held_input_maps, periodic_state
-from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, steady_state
+from native_model.simulation import Propagation, precompute, steady_state
 
 S, HOLD, S_DYN = 120, 2, 480
 
@@ -82,7 +82,7 @@ def _frozen_cycle(model, v):
     gains = (np.zeros((S_DYN, v.shape[1], 2 * model.n_dof)), np.repeat(v, S_DYN // v.shape[0], axis=0))
     r = steady_state(precompute(model, Propagation.of(model.cfg, S_DYN, control=True, gains=gains,
                                                        scheme="paper"))).response
-    return np.einsum("nij,nj->ni", coupler_midpoint_operator(model, np.mod(r.crank_angle, 2 * np.pi)), r.q)
+    return np.einsum("nij,nj->ni", model.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi)), r.q)
 
 
 def test_operating_point_model_reproduces_the_nonlinear_cycle_of_its_input(paper_cfg):
@@ -106,7 +106,7 @@ def test_operating_point_model_reproduces_the_nonlinear_cycle_of_its_input(paper
     assert np.max(np.abs(v)) == pytest.approx(500.0)
     sol, peak = nonlinear_cycle(base, S_DYN, v)
     r = sol.result.response
-    mid_nl = np.einsum("nij,nj->ni", coupler_midpoint_operator(base, np.mod(r.crank_angle, 2 * np.pi)), r.q)
+    mid_nl = np.einsum("nij,nj->ni", base.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi)), r.q)
     assert np.max(np.abs(_frozen_cycle(model, v) - mid_nl)) < 2e-3 * peak
     first, _, _ = operating_point_model(base, settings(1), 500.0)
     assert np.max(np.abs(_frozen_cycle(first, v) - mid_nl)) > 5e-2 * peak

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import exudyn_model as em
-from native_model.assembly import assemble, build_model, point_displacement
+from native_model.assembly import assemble, build_model
 from native_model.modes import frozen_modes
 from native_model.parameters import with_overrides
 from native_model.statics import static_displacement
@@ -63,11 +63,10 @@ def _modal_sensor_voltages(cfg_native, cfg_exudyn, count=4):
     Ds = assemble(model, [ANGLE], 0.0, damping="none").D_s[0]
     m = em.build_linkage(cfg_exudyn, MESH, ANGLE, locked=True)
     _, vec = em.eigen(m, count)
-    mid_s = 0.5 * cfg_native.links.coupler.length
     out = []
     for k in range(count):
         phi = fm.shapes[:, k]
-        mid_n = point_displacement(model, phi, "coupler", mid_s, [ANGLE])[0]
+        mid_n = model.outputs.coupler_midpoint.displacement(phi, [ANGLE])[0]
         eps = 1e-7 / np.abs(vec[:, k]).max()  # a linear-range perturbation of the Exudyn mode
         u = eps * vec[:, k]
         mid_e = em.coupler_midpoint(m, u, ANGLE)[0]

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from native_model.assembly import assemble, build_model, point_displacement, rotation
+from native_model.assembly import assemble, build_model, rotation
 from native_model.element import Segment, element_constants, local_matrices
 from native_model.lincomb import Pattern, RotatedBlock, matrix_block_columns, matrix_lincomb
 from native_model.mesh import build_mesh
+from native_model.output_operators import point_displacement
 from native_model.parameters import beam_section, patch_section
 
 # Aluminium strip 1 m long (values only set the scale; the analytic ratios are exact)

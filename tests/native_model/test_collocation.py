@@ -18,7 +18,6 @@ from native_model.parameters import with_overrides
 from native_model.simulation import (
     FactoredOpenLoop,
     Propagation,
-    coupler_midpoint_operator,
     march,
     precompute,
     steady_state,
@@ -96,7 +95,7 @@ def stiff_cfg(paper_cfg):
 
 def _steady_mid(model, S):
     ss = steady_state(precompute(model, Propagation.of(model.cfg, S)))
-    C = coupler_midpoint_operator(model, np.arange(360) * 2 * np.pi / 360)
+    C = model.outputs.coupler_midpoint.sampled(360)
     return np.einsum("nij,nj->ni", C, ss.response.q[:360])
 
 

@@ -9,7 +9,6 @@ from native_model import geometric as gs
 from native_model.assembly import build_model
 from native_model.errors import InputError
 from native_model.parameters import with_overrides
-from native_model.simulation import coupler_midpoint_operator
 
 
 def _model(paper_cfg, damping="stiffness"):
@@ -20,7 +19,7 @@ def _model(paper_cfg, damping="stiffness"):
 
 def _mid(model, q):
     n = q.shape[0] - 1
-    return np.einsum("nij,nj->ni", coupler_midpoint_operator(model, np.arange(n) * 2 * np.pi / n), q[:-1])
+    return np.einsum("nij,nj->ni", model.outputs.coupler_midpoint.sampled(n), q[:-1])
 
 
 @pytest.mark.slow

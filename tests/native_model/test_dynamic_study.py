@@ -10,7 +10,7 @@ from native_model import geometric as gs
 from native_model.errors import InputError
 from native_model.parameters import default_config_path, with_overrides
 from native_model.simulation import march
-from native_model.study import _outputs, run_study
+from native_model.study import run_study
 
 #: Subintervals per cycle (the default; the study's step-doubling estimate also runs S/2 =
 #: 180). The fixed point's property (strains reproduce themselves) holds at any S where it
@@ -55,7 +55,7 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
     again, r = _one_more_iteration(model, (ss_q, own), prop, corr, ang)
     assert gs._relative_change(again, own) < gs.FIXED_POINT_TOL
     peak = np.abs(case.steady_coupler_mid).max()
-    Cmid = _outputs(model, S)[0]
+    Cmid = model.outputs.coupler_midpoint.sampled(S)
     mid_again = np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], r.q)
     assert np.abs(mid_again - case.steady_coupler_mid).max() < 1e-5 * peak
     assert np.abs(case.steady_coupler_mid - np.einsum("nij,nj->ni", Cmid[np.arange(S + 1) % S], ss_q)).max() \

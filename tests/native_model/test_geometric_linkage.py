@@ -9,7 +9,7 @@ from native_model import geometric as gs
 from native_model.assembly import assemble, build_model
 from native_model.errors import InputError
 from native_model.parameters import config_from_dict, with_overrides
-from native_model.simulation import Propagation, coupler_midpoint_operator, precompute, steady_state
+from native_model.simulation import Propagation, precompute, steady_state
 
 
 def _cfg(paper_cfg, setting, rpm=398.0):
@@ -48,7 +48,7 @@ def test_quasi_static_adds_the_element_geometric_stiffness_of_the_static_strains
 
 def _mid(model, q, S):
     ang = np.arange(S + 1) * 2 * np.pi / S
-    return np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), q)
+    return np.einsum("nij,nj->ni", model.outputs.coupler_midpoint.at(ang), q)
 
 
 def test_dynamic_fixed_point_is_the_model_with_its_own_strains(paper_cfg):

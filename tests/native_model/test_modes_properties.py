@@ -354,14 +354,13 @@ def test_a_junction_agrees_only_when_eigenvalues_and_shapes_both_agree():
 
 def test_modal_sensor_matrix_is_the_output_operator_on_each_mode(paper_model, paper_cfg):
     """``H`` (n, n_s, 2N) of eq. (25): column r is the sensor voltages of the state on mode r,
-    i.e. the model's sensor output operator (``simulation.sensor_voltage_operator``, D_s q) on
+    i.e. the model's sensor output operator (``model.outputs.sensor_voltages``, D_s q) on
     the mode's displacement part (measured 1.1e-16 of the largest entry, round-off; tol 1e-13).
     The modes are complex and not symmetric in any sense the product could hide."""
-    from native_model.simulation import sensor_voltage_operator
     s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed)
     cm = complex_modes(s)
     N = paper_model.n_dof
-    want = np.einsum("nsj,njr->nsr", sensor_voltage_operator(paper_model, ANG), cm.X[:, N:, :])
+    want = np.einsum("nsj,njr->nsr", paper_model.outputs.sensor_voltages.at(ANG), cm.X[:, N:, :])
     scale = np.abs(want).max()
     assert scale > 0
     np.testing.assert_allclose(cm.H, want, rtol=0, atol=1e-13 * scale)

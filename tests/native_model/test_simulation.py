@@ -164,11 +164,10 @@ def test_gains_are_invariant_to_eigenvector_phase(model, paper_cfg):
 
 def test_saturating_loop_steady_cycle_repeats(model, prop_full, paper_cfg):
     """The periodic cycle found for the saturating loop repeats itself (to STEADY_CHANGE)."""
-    from native_model.simulation import coupler_midpoint_operator
     from native_model.study import STEADY_CHANGE, saturated_steady_cycle
     lim = paper_cfg.control.actuator_limit_V
     S = prop_full.samples_per_cycle
-    Cmid = coupler_midpoint_operator(model, np.arange(S) * 2 * np.pi / S)
+    Cmid = model.outputs.coupler_midpoint.sampled(S)
     r = march(prop_full, 2, lim)
     cyc, n = saturated_steady_cycle(prop_full, r, Cmid, lim)
     r2 = march(prop_full, 2 + n, lim)
@@ -200,19 +199,3 @@ def test_designed_control_needs_enough_retained_modes_and_gains_the_full_path(pa
         Propagation.of(paper_cfg, control=True, retained=paper_cfg.control.controlled_modes - 1)
     with pytest.raises(InputError, match="the full path"):
         Propagation.of(paper_cfg, 8, control=True, gains=(np.zeros((8, 3, 60)), np.zeros((8, 3))), path="modal")
-
-
-def test_output_operators_are_the_models_alone(model, paper_cfg):
-    """The output operators depend on the model only: the sensor operator equals the assembled
-    ``D_s`` at any crank speed and damping (bitwise: ``D_s`` has the link angles only), and the
-    coupler-midpoint operator applied to q is the midpoint's displacement of q (round-off)."""
-    from native_model.assembly import assemble, point_displacement
-    from native_model.simulation import coupler_midpoint_operator, sensor_voltage_operator
-    ang = np.linspace(0.0, 2 * np.pi, 7)
-    Ds = sensor_voltage_operator(model, ang)
-    for w, damping in ((paper_cfg.operation.crank_speed, None), (3.0 * paper_cfg.operation.crank_speed, "stiffness")):
-        assert np.array_equal(Ds, assemble(model, ang, w, damping=damping).D_s)
-    q = np.random.default_rng(3).normal(size=(7, model.n_dof))
-    mid = np.einsum("nij,nj->ni", coupler_midpoint_operator(model, ang), q)
-    direct = point_displacement(model, q, "coupler", 0.5 * paper_cfg.links.coupler.length, ang)
-    assert np.abs(mid - direct).max() <= 1e-12 * np.abs(direct).max()
