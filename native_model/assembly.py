@@ -264,8 +264,9 @@ class Structure:
         acc = {ln: fourbar.origin(ln, th1, omega).acceleration for ln in self.links}
         return RigidMotion(th1, float(omega), links, acc)
 
-    def coefficients(self, mo: RigidMotion, beta: float = 0.0) -> dict:
-        """Coefficients of ``M, C, K, K_structural`` (on :attr:`matrix`), ``P``, ``D_a``, ``D_s``.
+    def coefficients(self, mo: RigidMotion, beta: float = 0.0, stages_only: bool = False) -> dict:
+        """Coefficients of ``M, C, K, K_structural`` (on :attr:`matrix`), ``P``, ``D_a``, ``D_s``
+        (``stages_only``: of ``M, C, K, P, D_a``, what the time steps take).
 
         Per link (eq. 17, with ``R' = dtheta R_theta``, ``R'' = ddtheta R_theta +
         dtheta^2 R_theta_theta``): ``M = R^T M R``; ``C = R^T (2 dtheta G + beta K) R +
@@ -280,35 +281,41 @@ class Structure:
         al = np.stack([mo.links[ln].alpha for ln in self.links], axis=1)
         one = np.ones_like(th)
         b = self.blocks
-        out = {k: np.zeros((n, self.matrix.n_terms)) for k in ("M", "C", "K", "K_structural")}
-        b["M"].coefficients(out["M"], one, th)
-        b["G"].coefficients(out["C"], 2.0 * w, th)
-        b["K"].coefficients(out["C"], beta * one, th)
-        b["M"].coefficients(out["C"], 2.0 * w, th, 0, 1)
-        b["K"].coefficients(out["K"], one, th)
-        b["M_spin"].coefficients(out["K"], -w * w, th)
-        b["G"].coefficients(out["K"], al, th)
-        b["M"].coefficients(out["K"], al, th, 0, 1)
-        b["M"].coefficients(out["K"], w * w, th, 0, 2)
-        b["G"].coefficients(out["K"], 2.0 * w * w, th, 0, 1)
-        b["K"].coefficients(out["K"], beta * w, th, 0, 1)
-        b["K"].coefficients(out["K_structural"], one, th)
+        f = {}                                             # the rotation factors at th, shared
+        out = {k: np.zeros((n, self.matrix.n_terms)) for k in ("M", "C", "K")}
+        b["M"].coefficients(out["M"], one, th, known=f)
+        b["G"].coefficients(out["C"], 2.0 * w, th, known=f)
+        if beta != 0.0:                                    # (without stiffness damping: zero terms)
+            b["K"].coefficients(out["C"], beta * one, th, known=f)
+        b["M"].coefficients(out["C"], 2.0 * w, th, 0, 1, known=f)
+        b["K"].coefficients(out["K"], one, th, known=f)
+        b["M_spin"].coefficients(out["K"], -w * w, th, known=f)
+        b["G"].coefficients(out["K"], al, th, known=f)
+        b["M"].coefficients(out["K"], al, th, 0, 1, known=f)
+        b["M"].coefficients(out["K"], w * w, th, 0, 2, known=f)
+        b["G"].coefficients(out["K"], 2.0 * w * w, th, 0, 1, known=f)
+        if beta != 0.0:
+            b["K"].coefficients(out["K"], beta * w, th, 0, 1, known=f)
+        if not stages_only:
+            out["K_structural"] = np.zeros((n, self.matrix.n_terms))
+            b["K"].coefficients(out["K_structural"], one, th, known=f)
         th_e = th[:, [self.links.index(ln) for ln in self.element_links]]
         for blk, term in zip(self.extra, self.extra_terms):
             blk.coefficients(out["K"], np.asarray(term.coefficient(mo), float), th_e)
         ao = np.stack([mo.origin_acceleration[ln] for ln in self.links], axis=1)   # (n, 3, 2)
-        c, s = np.cos(th), np.sin(th)
+        _, c, s = np.moveaxis(rotation_factors(th, 0, f), -1, 0)   # (1, cos, sin)
         ax_o = ao[..., 0] * c + ao[..., 1] * s
         ay_o = -ao[..., 0] * s + ao[..., 1] * c
         out["P"] = np.zeros((n, self.load.n_terms))
         lb = self.load_blocks
-        lb["P_x"].coefficients(out["P"], -ax_o, th)
-        lb["P_y"].coefficients(out["P"], -ay_o, th)
-        lb["P_cf"].coefficients(out["P"], w * w, th)
-        lb["P_tan"].coefficients(out["P"], -al, th)
+        lb["P_x"].coefficients(out["P"], -ax_o, th, known=f)
+        lb["P_y"].coefficients(out["P"], -ay_o, th, known=f)
+        lb["P_cf"].coefficients(out["P"], w * w, th, known=f)
+        lb["P_tan"].coefficients(out["P"], -al, th, known=f)
         out["D_a"] = np.zeros((n, self.actuator.n_terms))
-        self.actuator_block.coefficients(out["D_a"], one, th)
-        out["D_s"] = self.sensor_coefficients(th)
+        self.actuator_block.coefficients(out["D_a"], one, th, known=f)
+        if not stages_only:
+            out["D_s"] = self.sensor_coefficients(th)
         return out
 
     def sensor_coefficients(self, theta: np.ndarray) -> np.ndarray:

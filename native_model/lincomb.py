@@ -34,12 +34,19 @@ for _o in (0, 3):
     ROTATION_PARTS[2, _o, _o + 1], ROTATION_PARTS[2, _o + 1, _o] = 1.0, -1.0
 
 
-def rotation_factors(theta: np.ndarray, order: int) -> np.ndarray:
-    """``f^(order)(theta)`` of the module docstring, shape ``theta.shape + (3,)``."""
+def rotation_factors(theta: np.ndarray, order: int, known: dict | None = None) -> np.ndarray:
+    """``f^(order)(theta)`` of the module docstring, shape ``theta.shape + (3,)``; `known`
+    (order -> factors) keeps those already formed at the same `theta` (the terms of one
+    assembly share them)."""
+    if known is not None and order in known:
+        return known[order]
     c, s = np.cos(theta), np.sin(theta)
     one, zero = np.ones_like(c), np.zeros_like(c)
     parts = {0: (one, c, s), 1: (zero, -s, c), 2: (zero, -c, -s)}[order]
-    return np.stack(parts, axis=-1)
+    f = np.stack(parts, axis=-1)
+    if known is not None:
+        known[order] = f
+    return f
 
 
 @dataclass(frozen=True)
@@ -123,12 +130,13 @@ class RotatedBlock:
         return 9 * len(self.link_of_group)
 
     def coefficients(self, out: np.ndarray, scalar: np.ndarray, theta: np.ndarray,
-                     a: int = 0, b: int = 0) -> None:
+                     a: int = 0, b: int = 0, known: dict | None = None) -> None:
         """Add the coefficients of ``sum_g scalar_g R^(a)T A_g R^(b)`` into `out` (n, n_terms).
 
-        ``scalar`` and ``theta`` (n, n_groups): each group's scalar and its link angle.
+        ``scalar`` and ``theta`` (n, n_groups): each group's scalar and its link angle;
+        `known`: the rotation factors at `theta` already formed (:func:`rotation_factors`).
         """
-        fa, fb = rotation_factors(theta, a), rotation_factors(theta, b)
+        fa, fb = rotation_factors(theta, a, known), rotation_factors(theta, b, known)
         c = scalar[:, :, None, None] * fa[:, :, :, None] * fb[:, :, None, :]
         out[:, self.offset:self.offset + self.width] += c.reshape(c.shape[0], -1)
 
@@ -147,9 +155,10 @@ class RotatedSide:
         return 3 * len(self.link_of_group)
 
     def coefficients(self, out: np.ndarray, scalar: np.ndarray, theta: np.ndarray,
-                     a: int = 0) -> None:
-        """Add the coefficients of ``sum_g scalar_g R^(a)T X_g`` into `out` (n, n_terms)."""
-        c = scalar[:, :, None] * rotation_factors(theta, a)
+                     a: int = 0, known: dict | None = None) -> None:
+        """Add the coefficients of ``sum_g scalar_g R^(a)T X_g`` into `out` (n, n_terms)
+        (`known` as :meth:`RotatedBlock.coefficients`)."""
+        c = scalar[:, :, None] * rotation_factors(theta, a, known)
         out[:, self.offset:self.offset + self.width] += c.reshape(c.shape[0], -1)
 
 

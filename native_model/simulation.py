@@ -767,7 +767,7 @@ def _factored_cycle(model: LinkageModel, n_steps: int, settings: Propagation) ->
     beta = (stiffness_damping_coefficient(model, settings.damping_ratio)
             if settings.damping == "stiffness" else 0.0)
     ang = (w * (np.arange(n_steps)[:, None] + RADAU_C[None, :]) * h).ravel()
-    co = st.coefficients(st.motion(model.fourbar, ang, w), beta)
+    co = st.coefficients(st.motion(model.fourbar, ang, w), beta, stages_only=True)
     M, C, K = (co[k].reshape(n_steps, 3, -1) for k in ("M", "C", "K"))
     F = st.load.dense(co["P"])[..., 0].reshape(n_steps, 3, N)
     B = -st.actuator.dense(co["D_a"]).reshape(n_steps, 3, N, -1)

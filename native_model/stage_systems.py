@@ -18,10 +18,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from native_model.assembly import DAMPING_MODELS, LinkageModel, modal_damping_at, stiffness_damping_coefficient
+from native_model.assembly import (
+    DAMPING_MODELS,
+    LinkageModel,
+    modal_damping_at,
+    modal_damping_series,
+    stiffness_damping_coefficient,
+)
 from native_model.collocation import (
     MAPS_CHUNK,
-    RADAU_A,
     RADAU_C,
     StepMaps,
     solve_stage_systems,
@@ -56,6 +61,16 @@ def _layout(model: LinkageModel) -> tuple:
     return model.cache[key][1]                              # the lincomb is kept so that its id stays unique
 
 
+def _block_weights(h: float) -> np.ndarray:
+    """``W`` (15, 3, 3): the 15 sparse blocks of a step (the nine ``J_ij``, then the q' and q
+    columns of each stage) as combinations ``sum_(i, t) W[b, i, t] {M, C, K}_i[t]`` of the
+    stage matrices: :func:`~native_model.collocation.stage_blocks` of unit inputs."""
+    unit = np.eye(9).reshape(9, 3, 3)                      # input k = (stage i, matrix t)
+    J, L = stage_blocks(unit[:, :, 0][None].transpose(0, 2, 1), unit[:, :, 1][None].transpose(0, 2, 1),
+                        unit[:, :, 2][None].transpose(0, 2, 1), h)
+    return np.concatenate([J.reshape(9, 9), L.transpose(0, 2, 1, 3).reshape(6, 9)]).reshape(15, 3, 3)
+
+
 def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: float,
                   damping: str | None = None, ratio: float | None = None,
                   work: np.ndarray | None = None) -> tuple:
@@ -85,34 +100,37 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     ncol = stage_system_columns(N, na)
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
     mo = st.motion(model.fourbar, angles.ravel(), omega)
-    co = st.coefficients(mo, beta)
+    # (the modal damping without a series is formed from M and K_structural)
+    co = st.coefficients(mo, beta, stages_only=damping != "modal" or modal_damping_series(model) is not None)
     nt = st.matrix.n_terms
     if not all(np.all(np.isfinite(co[k])) for k in ("M", "C", "K", "P", "D_a")):
         raise NumericalError("assembled stage matrices have non-finite entries")
-    # values of M, C, K at every stage (one product with the constant arrays), then of the
-    # sparse blocks: J_ij = sum_t W_ijt {M, C, K}_i, -(C_i + h c_i K_i), -K_i
+    # pattern values of M, C, K at every stage (one product with the constant arrays, rows
+    # (stage i, matrix t, step)), then of the 15 sparse blocks (one product with their weights)
     basis, pos = _layout(model)
-    mck = (np.stack([co["M"], co["C"], co["K"]], axis=1).reshape(S * 9, nt) @ basis).reshape(S, 3, 3, -1)
-    J, L = stage_blocks(mck[:, :, 0], mck[:, :, 1], mck[:, :, 2], h)   # pattern values of the 15 blocks
-    vals = np.concatenate([J.reshape(S, -1), L.transpose(0, 2, 1, 3).reshape(S, -1)], axis=1)
+    W = _block_weights(h)
+    mck = np.stack([co["M"], co["C"], co["K"]], axis=0).reshape(3, S, 3, nt).transpose(2, 0, 1, 3)
+    vals = (W.reshape(15, 9) @ (mck.reshape(9 * S, nt) @ basis).reshape(9, -1)).reshape(15, S, -1)
     buf = np.empty((S, n3 * (n3 + ncol))) if work is None else work[:S]
     Jt = buf[:, :n3 * n3].reshape(S, n3, n3)
     Rt = buf[:, n3 * n3:].reshape(S, ncol, n3)
     R5 = Rt.reshape(S, ncol, 3, N)                            # R5[s, col, i, a] = R[s, (i, a), col]
     if damping == "modal":                                    # dense: written over all of J and the q' columns
         CmT = modal_damping_at(model, mo.crank_angle, co, 1.0, transposed=True).reshape(S, 3, N, N)
-        J5 = Jt.reshape(S, 3, N, 3, N)                        # J5[s, j, b, i, a] = J[s, (i, a), (j, b)]
-        for i in range(3):                                    # J_ij = h A_ij C_i + ...; the q' columns -C_i + ...
-            np.multiply(CmT[:, i, None], (ratio * h * RADAU_A[i])[None, :, None, None], out=J5[:, :, :, i, :])
-            np.multiply(CmT[:, i], -ratio, out=R5[:, :N, i])
+        wc = ratio * W[:, :, 1]                               # the weights of C_i (ratio 1 above)
+        i = np.arange(3)
+        fJ = wc[:9].reshape(3, 3, 3)[i, :, i].T               # fJ[j, i]: of C_i in J_ij
+        CbT = CmT.transpose(0, 2, 1, 3)                       # CbT[s, b, i, a] = C_i[s, a, b]
+        np.multiply(CbT[:, None], fJ[None, :, None, :, None], out=Jt.reshape(S, 3, N, 3, N))
+        np.multiply(CbT, wc[9 + i, i][None, None, :, None], out=R5[:, :N])
         R5[:, N:] = 0.0
         for s in range(S):                                    # (a flat index per step: the fastest scatter)
             row = buf[s]
-            row[pos] += vals[s]
+            row[pos] += vals[:, s].ravel()
     else:
         buf.fill(0.0)
         for s in range(S):
-            buf[s, pos] = vals[s]
+            buf[s, pos] = vals[:, s].ravel()
     R5[:, 2 * N] = st.load.dense(co["P"])[..., 0].reshape(S, 3, N)
     Ba = st.actuator.dense(co["D_a"]).reshape(S, 3, N, na)
     for i in range(3):                                        # the input of each stage alone: B = -D_a
