@@ -103,8 +103,8 @@ def test_spinning_check_fails_with_a_flipped_gyroscopic_transport(paper_cfg, wit
 
     real = lincomb.RotatedBlock.coefficients
 
-    def flipped(self, out, scalar, theta, a=0, b=0):
-        return real(self, out, -scalar if b == 1 else scalar, theta, a, b)
+    def flipped(self, out, scalar, theta, a=0, b=0, **kw):
+        return real(self, out, -scalar if b == 1 else scalar, theta, a, b, **kw)
 
     monkeypatch.setattr(lincomb.RotatedBlock, "coefficients", flipped)
     assert _rotating_residual(paper_cfg, with_constants) > 1e-6

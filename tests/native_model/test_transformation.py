@@ -190,8 +190,8 @@ def test_transport_check_fails_for_a_flipped_transport_sign(model, paper_cfg, mo
 
     real = lincomb.RotatedBlock.coefficients
 
-    def flipped(self, out, scalar, theta, a=0, b=0):
-        return real(self, out, -scalar if b == 2 else scalar, theta, a, b)
+    def flipped(self, out, scalar, theta, a=0, b=0, **kw):
+        return real(self, out, -scalar if b == 2 else scalar, theta, a, b, **kw)
 
     monkeypatch.setattr(lincomb.RotatedBlock, "coefficients", flipped)
     assert _transport_residual(model, paper_cfg.operation.crank_speed) > 1e-3
