@@ -222,7 +222,7 @@ def make_design(cfg: Config, st: Settings, progress=print) -> Design:
         progress("dynamic geometric stiffness: linearising about the optimal input's steady cycle")
         model, strains, operating = operating_point_model(model, st, limit)
         timings["operating_point_s"] = time.perf_counter() - t0
-    fine = held_input_maps(model, S)
+    fine = held_input_maps(model, Propagation.of(cfg, S))
     coarse = coarsen(fine, h)
     C_mid = midpoint_output(model, S)
     cyc = affine_cycle(fine, C_mid, h)
@@ -276,7 +276,8 @@ def nonlinear_cycle(base, subintervals: int, v: np.ndarray):
     if subintervals % Sc:
         raise InputError(f"dynamic_subintervals {subintervals} must be a multiple of the {Sc} controller steps")
     gains = (np.zeros((subintervals, na, 2 * base.n_dof)), np.repeat(v, subintervals // Sc, axis=0))
-    sol = dynamic_steady_state(base, subintervals, control=True, gains=gains)
+    # the design model's own configuration (built by make_design from the study's)
+    sol = dynamic_steady_state(base, Propagation.of(base.cfg, subintervals, control=True, gains=gains))
     r = sol.result.response
     mid = np.einsum("nij,nj->ni", base.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi)), r.q)
     return sol, _joint(mid)
@@ -313,7 +314,7 @@ def operating_point_model(base, st: Settings, limit: float):
             break
         table, v_op = sol.strains, v
         model = with_strains(base, table)
-        maps = held_input_maps(model, S)
+        maps = held_input_maps(model, Propagation.of(base.cfg, S))
         opt = min_peak(affine_cycle(maps, midpoint_output(model, S), h), limit)
         v = opt.v
         predicted.append(opt.value)
@@ -382,7 +383,7 @@ def native_plant(name: str, d: Design, mesh, noise: float, seed: int) -> NativeP
         model = build_model(d.cfg, mesh)
         if d.strains is not None:
             model = with_strains(model, inherited_strains(d.strains, d.model.mesh, model.mesh))
-        maps = held_input_maps(model, S)
+        maps = held_input_maps(model, Propagation.of(d.cfg, S))
         T = state_map(model, d.model)
     return NativePlant(name, model, maps, midpoint_output(model, S), sensor_output(model, S), T, noise,
                        np.random.default_rng(seed))
@@ -618,8 +619,7 @@ def run_native_row(d: Design, plant: NativePlant, name: str, open_peak: float | 
     t0 = time.perf_counter()
     if name.startswith("paper"):
         lim = limit if name == "paper_clipped" else None
-        prop = precompute(plant.model, Propagation.of(plant.model.cfg, S, control=True,
-                                                      gains=paper_gains_on(d, plant.model)))
+        prop = precompute(plant.model, Propagation.of(cfg, S, control=True, gains=paper_gains_on(d, plant.model)))
         r = march(prop, st.cycles, lim)
         # the response's own sample grid (boundaries or dense output)
         Cq = plant.model.outputs.coupler_midpoint.at(np.mod(r.crank_angle, 2 * np.pi))
@@ -836,7 +836,7 @@ def recovered_state_maps(model, angles: np.ndarray) -> np.ndarray:
     m = common_dofs(model.mesh, build_model(model.cfg, "paper").mesh)
     N = model.n_dof
     e = np.setdiff1d(np.arange(N), m)
-    K = assemble(model, angles, model.cfg.operation.crank_speed, damping="none").K_structural
+    K = assemble(model, angles, 0.0, damping="none").K_structural    # the link angles only
     Tq = np.zeros((K.shape[0], N, m.size))
     Tq[:, m, np.arange(m.size)] = 1.0
     Tq[:, e, :] = -np.linalg.solve(K[:, e][:, :, e], K[:, e][:, :, m])

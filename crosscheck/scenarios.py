@@ -155,22 +155,22 @@ def with_geometric_stiffness(cfg: Config, setting: str) -> Config:
     return with_overrides(cfg, model={"geometric_stiffness": setting})
 
 
-def native_steady_cycle(model, steps: int):
+def native_steady_cycle(model, settings: Propagation):
     """``(propagators, steady state, fixed-point record)`` of the uncontrolled steady cycle
-    by Radau collocation with `steps` per cycle, with the model's geometric-stiffness setting
+    by Radau collocation with `settings`, with the model's geometric-stiffness setting
     (the dynamic one by its fixed point, :func:`~native_model.geometric.dynamic_steady_cycle`)."""
     if model.cfg.model.geometric_stiffness == "dynamic":
-        sol = dynamic_steady_cycle(model, steps)
+        sol = dynamic_steady_cycle(model, settings)
         return sol.propagators, sol.result, {"iterations": sol.iterations[0], "strain_change": sol.change[0],
                                              "tolerance": FIXED_POINT_TOL}
-    prop = precompute(model, Propagation.of(model.cfg, steps))
+    prop = precompute(model, settings)
     return prop, steady_state(prop), None
 
 
 def _native_steady(cfg: Config, mesh, steps: int) -> dict:
     t0 = time.process_time()
     model = build_model(cfg, mesh)
-    prop, ss, fixed = native_steady_cycle(model, steps)
+    prop, ss, fixed = native_steady_cycle(model, Propagation.of(cfg, steps))
     per = prop.samples_per_cycle
     ang = np.arange(per) * 2 * np.pi / per
     mid = model.outputs.coupler_midpoint.displacement(ss.response.q[:-1], ang)
@@ -459,7 +459,10 @@ def closed_loop_tasks(cfg: Config, st: Settings, variants=VARIANTS) -> dict:
 
 
 def _closed_loop_native(c: Config, variant: str, mesh, Sp: int, n: int, lim: float, gains) -> dict:
-    return _native_transients(build_model(with_geometric_stiffness(c, variant), mesh), Sp, n, lim, gains)
+    # output every step (4 per gain subinterval at the full sizes): the saturated voltages
+    # are held over a subinterval, and the comparison interpolates them onto Exudyn's grid
+    settings = Propagation.of(c, Sp, control=True, gains=gains, resolution_deg=360.0 / Sp)
+    return _native_transients(build_model(with_geometric_stiffness(c, variant), mesh), settings, n, lim)
 
 
 def closed_loop_result(cfg: Config, st: Settings, done: dict, variants=VARIANTS) -> dict:
@@ -516,21 +519,19 @@ def closed_loop(cfg: Config, st: Settings, progress=print, variants=VARIANTS, jo
     return closed_loop_result(cfg, st, done, variants)
 
 
-def _native_transients(plant, Sp: int, n: int, limit: float, gains) -> dict:
-    """Controlled (saturating) and uncontrolled runs of `plant` over `n` cycles from the start,
-    with its geometric-stiffness setting (``dynamic``: iterated cycle by cycle). Per run:
+def _native_transients(plant, settings: Propagation, n: int, limit: float) -> dict:
+    """Controlled (saturating) and uncontrolled runs of `plant` with `settings` (given gains)
+    over `n` cycles from the start, with its geometric-stiffness setting (``dynamic``: iterated
+    cycle by cycle). Per run:
     ``time``, ``signal`` (coupler midpoint X, Y, then the actuator voltages), the saturated
     fraction and the fixed-point record."""
     c0 = time.process_time()
     out = {}
-    # output every step (4 per gain subinterval at the full sizes): the saturated voltages
-    # are held over a subinterval, and the comparison interpolates them onto Exudyn's grid
-    res = 360.0 / Sp
     if plant.cfg.model.geometric_stiffness == "dynamic":
-        qs = QuasiStaticSteps.of(plant, Sp, gains, resolution_deg=res)
+        qs = QuasiStaticSteps.of(plant, settings)
         runs = (("controlled", qs, limit), ("uncontrolled", qs.open_loop, None))
     else:
-        prop = precompute(plant, Propagation.of(plant.cfg, Sp, control=True, gains=gains, resolution_deg=res))
+        prop = precompute(plant, settings)
         runs = (("controlled", prop, limit), ("uncontrolled", prop.open_loop, None))
     for name, p, lim in runs:
         fixed = None

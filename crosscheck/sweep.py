@@ -3,7 +3,10 @@
 A sweep varies one or two numeric keys of the parameter file (``--param
 operation.crank_speed_rpm=50:800:5``); every grid point is one task that runs the
 single-speed study (:func:`point_metrics`) and writes its own result file atomically
-(``DIR/points/<id>.json``), so a stopped sweep resumes where it left off. A point that fails
+(``DIR/points/<id>.json``), so a stopped sweep resumes where it left off. A worker process
+builds the model once per model-defining configuration (:func:`model_of`) and runs every
+point of it on that model with the point's own propagation settings (a speed sweep: one
+model per worker). A point that fails
 (unstable, non-finite, solver failure) is recorded with its error; the sweep goes on.
 
 Per point:
@@ -33,6 +36,7 @@ import os
 import sys
 import time
 import traceback
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -40,7 +44,7 @@ import numpy as np
 
 from crosscheck.outputs import probe_folder, take_lock, to_jsonable, write_atomic
 from native_model.errors import InputError, NumericalError
-from native_model.parameters import Config, config_from_dict
+from native_model.parameters import Config, config_from_dict, model_defining
 
 #: The key of the crank speed; a sweep over it draws harmonics that move with the parameter.
 SPEED_KEY = "operation.crank_speed_rpm"
@@ -175,11 +179,35 @@ def _case_metrics(m: dict) -> dict:
     return {k: m[k] for k in keep if k in m}
 
 
+#: Models one process keeps (the most recently used): one per model-defining configuration
+#: of the points it ran (a two-parameter sweep over a model key and the speed needs one per
+#: value of the model key; a speed sweep one).
+MODELS_KEPT = 4
+_models: OrderedDict = OrderedDict()
+
+
+def model_of(cfg: Config):
+    """The paper-mesh model of `cfg`, built once per model-defining configuration in this
+    process (:func:`native_model.parameters.model_defining`: points that differ in their
+    propagation settings only, e.g. the crank speed, share it; it is refused by
+    :func:`native_model.study.run_study` for any other)."""
+    from native_model.assembly import build_model
+
+    key = json.dumps(model_defining(cfg), sort_keys=True)
+    if key in _models:
+        _models.move_to_end(key)
+    else:
+        _models[key] = build_model(cfg)
+        while len(_models) > MODELS_KEPT:
+            _models.popitem(last=False)
+    return _models[key]
+
+
 def native_point(cfg: Config, spec: SweepSpec) -> dict:
     """The native quantities of one point: the single-speed study of each case."""
     from native_model.study import run_study
 
-    st = run_study(cfg, spec.control, spec.cycles, spec.subintervals, scheme=spec.scheme)
+    st = run_study(cfg, spec.control, spec.cycles, spec.subintervals, scheme=spec.scheme, model=model_of(cfg))
     return {name: _case_metrics(c.metrics) for name, c in st.cases.items()}
 
 
@@ -220,11 +248,10 @@ def step_check(cfg: Config, spec: SweepSpec, case: dict | None = None) -> dict:
 def floquet_max_abs(cfg: Config, spec: SweepSpec) -> dict:
     """Largest Floquet multiplier of each case, also where the loop is unstable (a failed
     study still has a place on the stability chart)."""
-    from native_model.assembly import build_model
     from native_model.simulation import Propagation, precompute
 
     S = cfg.simulation.subintervals if spec.subintervals is None else spec.subintervals
-    prop = precompute(build_model(cfg), Propagation.of(cfg, S, control=spec.control != "off", scheme=spec.scheme))
+    prop = precompute(model_of(cfg), Propagation.of(cfg, S, control=spec.control != "off", scheme=spec.scheme))
     out = {}
     for name in cases(spec.control):
         on = name == "controlled"
@@ -240,11 +267,10 @@ def cases(control: str) -> list[str]:
 
 def frozen_range(cfg: Config, count: int) -> dict:
     """Frozen frequencies (Hz) of the first `count` modes over one cycle: min, mean, max."""
-    from native_model.assembly import build_model
     from native_model.modes import frozen_modes
 
     ang = np.arange(FROZEN_ANGLES) * 2 * np.pi / FROZEN_ANGLES
-    F = np.array([f.frequencies_hz for f in frozen_modes(build_model(cfg), ang, count)])
+    F = np.array([f.frequencies_hz for f in frozen_modes(model_of(cfg), ang, count)])
     return {"min": F.min(0).tolist(), "mean": F.mean(0).tolist(), "max": F.max(0).tolist()}
 
 

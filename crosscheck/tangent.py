@@ -26,6 +26,7 @@ import numpy as np
 from native_model.assembly import assemble, build_model
 from native_model.geometric import _base, dynamic_steady_state, with_setting, with_strains
 from native_model.parameters import Config, with_overrides
+from native_model.simulation import Propagation
 
 #: Underdamped: damping ratio below this (stiffness-proportional damping overdamps the
 #: element and axial modes, which are then real pairs of no interest here).
@@ -67,7 +68,7 @@ def native_running(cfg: Config, mesh, angles, count: int, subintervals: int) -> 
     """
     model = build_model(cfg, mesh)
     if cfg.model.geometric_stiffness == "dynamic":
-        model = with_strains(_base(model), dynamic_steady_state(model, subintervals).strains)
+        model = with_strains(_base(model), dynamic_steady_state(model, Propagation.of(cfg, subintervals)).strains)
     else:
         model = with_setting(model)
     s = assemble(model, np.asarray(angles, float), cfg.operation.crank_speed)

@@ -41,8 +41,8 @@ from native_model.lincomb import (
     rotation_factors,
     side_block_columns,
 )
-from native_model.mesh import Mesh, build_mesh
-from native_model.parameters import Config, beam_section, layer_faces, patch_section
+from native_model.mesh import Mesh, build_mesh, parse_mesh_spec
+from native_model.parameters import Config, beam_section, layer_faces, model_difference, patch_section
 
 if TYPE_CHECKING:
     from native_model.output_operators import OutputOperators
@@ -181,6 +181,28 @@ def build_model(cfg: Config, mesh="paper") -> LinkageModel:
                          tuple(s_of), structure)
     from native_model.geometric import with_setting  # geometric builds on this module
     return with_setting(model)
+
+
+def check_model_of(model: LinkageModel, cfg: Config, mesh=None) -> None:
+    """Refuse `model` as the model of `cfg` unless it was built from a configuration with the
+    same model-defining part (:func:`~native_model.parameters.model_difference`: only the
+    propagation settings may differ) and, if `mesh` is given, on that mesh.
+
+    Raises
+    ------
+    InputError
+        Naming the first differing key and both values (``model``), or the mesh (``mesh``).
+    """
+    diff = model_difference(model.cfg, cfg)
+    if diff is not None:
+        key, theirs, ours = diff
+        raise InputError(f"built from another configuration: {key} differs ({theirs} in the model's, {ours} "
+                         "in this one); pass the model of this configuration, or none", "model")
+    if mesh is None:
+        return
+    other = mesh is not model.mesh if isinstance(mesh, Mesh) else str(parse_mesh_spec(mesh)) != model.mesh.spec
+    if other:
+        raise InputError(f"the model is on mesh {model.mesh.spec!r}, not {mesh!r}", "mesh")
 
 
 def rotation(theta: np.ndarray, order: int = 0) -> np.ndarray:

@@ -38,7 +38,6 @@ from native_model.assembly import (
 from native_model.collocation import RADAU_C
 from native_model.errors import InputError, NumericalError
 from native_model.simulation import (
-    OUTPUT_RESOLUTION_DEG,
     FactoredClosedLoop,
     FactoredOpenLoop,
     MapClosedLoop,
@@ -203,7 +202,7 @@ class _Correction:
     def of(cls, base: LinkageModel, prop: MapOpenLoop | MapClosedLoop, qs: StrainTable):
         S, N = prop.subintervals, base.n_dof
         mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-        Minv = np.linalg.inv(assemble(base, mid, base.cfg.operation.crank_speed, damping="none").M)
+        Minv = np.linalg.inv(assemble(base, mid, 0.0, damping="none").M)   # M: the link angles only
         eye = np.eye(2 * N)
 
         def held(A, Phi):
@@ -234,18 +233,18 @@ class _Angles:
     crank_angle: np.ndarray
 
 
-def _quasi_static_start(model: LinkageModel, S: int, settings: dict):
+def _quasi_static_start(model: LinkageModel, settings: Propagation):
     base = _base(model)
     # the fixed point works on the paper scheme's per-subinterval maps (held force per subinterval)
-    st = Propagation.of(base.cfg, S, **{"scheme": "paper", **settings})
-    ang = _boundary_angles(S)
+    st = replace(settings, scheme="paper")
+    ang = _boundary_angles(st.subintervals)
     table = StrainTable(ang[:-1], quasi_static_strains(base, ang[:-1], st.crank_speed))
     prop = precompute(with_strains(base, table), st)
     return base, ang, table, prop, _Correction.of(base, prop, table)
 
 
-def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FIXED_POINT_TOL,
-                         **settings) -> DynamicSolution:
+def dynamic_steady_state(model: LinkageModel, settings: Propagation,
+                         tol: float = FIXED_POINT_TOL) -> DynamicSolution:
     """Steady cycle with the geometric stiffness of its own strains (the fixed point).
 
     The propagators are those of the quasi-static model (built once); the difference of the
@@ -253,8 +252,8 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     ``-(K_G(eps) - K_G(eps_qs)) q`` from the previous iterate, held over each subinterval. At
     the fixed point this is the dynamic model (to the O(dt^2) of the subinterval scheme).
     Each iteration is a periodic solve with the fixed monodromy matrix; it stops when the
-    boundary strains change by less than `tol` of their peak. `settings` go to
-    :meth:`native_model.simulation.Propagation.of` (``control``/``gains``: the unsaturated
+    boundary strains change by less than `tol` of their peak. `settings`: the propagation's
+    (its ``subintervals``, always on the paper scheme; given gains: the unsaturated
     closed loop).
 
     Raises
@@ -262,7 +261,7 @@ def dynamic_steady_state(model: LinkageModel, subintervals: int, tol: float = FI
     NumericalError
         If the strains change by more than `tol` after :data:`FIXED_POINT_MAX` iterations.
     """
-    base, ang, qs, prop, corr = _quasi_static_start(model, int(subintervals), settings)
+    base, ang, qs, prop, corr = _quasi_static_start(model, settings)
     Phi_T, _ = prop.monodromy()
     mu = np.linalg.eigvals(Phi_T)
     if np.max(np.abs(mu)) >= 1.0:
@@ -299,8 +298,9 @@ def _stage_displacements(prop: FactoredOpenLoop, y0: np.ndarray) -> np.ndarray:
     return out.reshape(-1, N)
 
 
-def dynamic_steady_cycle(model: LinkageModel, steps: int, tol: float = FIXED_POINT_TOL) -> DynamicSolution:
-    """Uncontrolled steady cycle of the dynamic model by Radau IIA collocation, `steps` per cycle.
+def dynamic_steady_cycle(model: LinkageModel, settings: Propagation, tol: float = FIXED_POINT_TOL) -> DynamicSolution:
+    """Uncontrolled steady cycle of the dynamic model by Radau IIA collocation with `settings`
+    (``subintervals`` steps per cycle).
 
     The fixed point of :func:`dynamic_steady_state` on the Radau scheme: the element strains
     are tabulated at the stage angles of every step (the angles at which the collocation
@@ -318,7 +318,6 @@ def dynamic_steady_cycle(model: LinkageModel, steps: int, tol: float = FIXED_POI
         or the loop is unstable.
     """
     base = _base(model)
-    settings = Propagation.of(base.cfg, steps)
     n = settings.subintervals
     ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
     table = [StrainTable(ang, quasi_static_strains(base, ang, settings.crank_speed))]
@@ -354,13 +353,10 @@ class QuasiStaticSteps:
     propagators: FactoredOpenLoop | FactoredClosedLoop
 
     @classmethod
-    def of(cls, model: LinkageModel, steps: int, gains: tuple | None = None,
-           resolution_deg: float = OUTPUT_RESOLUTION_DEG) -> QuasiStaticSteps:
-        """The steps of `model`'s quasi-static linearisation, `steps` per cycle (``gains``
-        and the output resolution as in :meth:`native_model.simulation.Propagation.of`)."""
+    def of(cls, model: LinkageModel, settings: Propagation) -> QuasiStaticSteps:
+        """The steps of `model`'s quasi-static linearisation with `settings` (``subintervals``
+        steps per cycle; closed loop with given gains)."""
         base = _base(model)
-        settings = Propagation.of(base.cfg, steps, control=gains is not None, gains=gains,
-                                  resolution_deg=resolution_deg)
         n = settings.subintervals
         ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
         deg = np.arange(360) * 2 * np.pi / 360
@@ -414,8 +410,8 @@ def dynamic_transient(qs: QuasiStaticSteps, cycles: int, limit: float | None = N
     return DynamicSolution(prop, _joined(parts, prop.dt * n), tables, its, changes)
 
 
-def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: float | None = None,
-                  tol: float = FIXED_POINT_TOL, **settings) -> DynamicSolution:
+def dynamic_march(model: LinkageModel, settings: Propagation, cycles: int, limit: float | None = None,
+                  tol: float = FIXED_POINT_TOL) -> DynamicSolution:
     """March `cycles` cycles from the zero elastic state with the geometric stiffness of the
     response's own strains, cycle by cycle.
 
@@ -429,8 +425,8 @@ def dynamic_march(model: LinkageModel, subintervals: int, cycles: int, limit: fl
     """
     if cycles < 1:
         raise InputError(f"expected a positive integer, got {cycles}", "cycles")
-    S = int(subintervals)
-    base, ang, qs, prop, corr = _quasi_static_start(model, S, settings)
+    base, ang, qs, prop, corr = _quasi_static_start(model, settings)
+    S = prop.subintervals
 
     def one_pass(y0, p):
         r = march(p, 1, limit, y0=y0)

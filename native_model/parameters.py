@@ -496,3 +496,43 @@ def with_overrides(cfg: Config, **sections: dict) -> Config:
         else:
             data[section] = values
     return config_from_dict(data)
+
+
+# --- what defines the model, what only the propagation --------------------------------
+#: Keys of the parameter file (sections or ``section.key``) that are settings of the
+#: propagation, not part of the model: the crank speed, the physical damping model and ratio,
+#: the controller and the time discretisation. A model (``assembly.build_model``) built from
+#: one configuration serves every configuration that differs from it in these keys only
+#: (e.g. every point of a speed sweep); every other key defines the model (geometry, links
+#: and their element counts, materials, joint masses, patches, ``operation.gravity``, the
+#: model switches including ``model.geometric_stiffness``: its quasi-static strains are taken
+#: at each propagation's own speed).
+PROPAGATION_KEYS = ("operation.crank_speed_rpm", "model.damping", "model.damping_ratio", "control", "simulation")
+
+
+def model_defining(cfg: Config) -> dict:
+    """The model-defining part of `cfg`: its content without :data:`PROPAGATION_KEYS`."""
+    data = cfg.model_dump()
+    for key in PROPAGATION_KEYS:
+        *head, last = key.split(".")
+        node = data
+        for part in head:
+            node = node[part]
+        del node[last]
+    return data
+
+
+def model_difference(a: Config, b: Config) -> tuple[str, str, str] | None:
+    """The first key at which the model-defining parts of `a` and `b` differ, as
+    ``(key, value in a, value in b)`` (key as :func:`field_location` writes it, values as in
+    the parameter file); None if they define the same model."""
+    def first(x, y, path):
+        if isinstance(x, dict) and isinstance(y, dict):
+            return next((d for k in x if (d := first(x[k], y.get(k), path + (k,))) is not None), None)
+        if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
+            if len(x) != len(y):
+                return field_location(path), f"{len(x)} entries", f"{len(y)} entries"
+            return next((d for i, (u, v) in enumerate(zip(x, y)) if (d := first(u, v, path + (i,))) is not None),
+                        None)
+        return None if x == y else (field_location(path), _toml_text(x), _toml_text(y))
+    return first(model_defining(a), model_defining(b), ())

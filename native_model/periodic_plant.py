@@ -17,7 +17,7 @@ elastic translations of every node, the three PVDF sensor voltages ``D_s q``, an
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -63,9 +63,10 @@ class HeldInputMaps:
         return self.GD.shape[2]
 
 
-def held_input_maps(model: LinkageModel, subintervals: int) -> HeldInputMaps:
-    """The held-input maps of one cycle of the full physical state (no truncation)."""
-    p = precompute(model, Propagation.of(model.cfg, subintervals, explicit_maps=True))
+def held_input_maps(model: LinkageModel, settings: Propagation) -> HeldInputMaps:
+    """The held-input maps of one cycle of the full physical state (no truncation) with
+    `settings` (its ``subintervals``, speed and damping; always explicit maps)."""
+    p = precompute(model, replace(settings, explicit_maps=True))
     return HeldInputMaps(np.asarray(p.Phi), np.asarray(p.gQ), np.asarray(p.GD), float(p.dt))
 
 
@@ -101,8 +102,7 @@ def sensor_output(model: LinkageModel, S: int) -> np.ndarray:
 def strain_energy_factor(model: LinkageModel, S: int) -> np.ndarray:
     """``(S, N, 2N)``: ``R_k`` on the state with ``q^T K_k q = |R_k q|^2`` (K the frozen
     elastic stiffness at boundary k); the strain energy is ``|R_k q|^2 / 2``, J."""
-    cfg = model.cfg
-    K = assemble(model, boundary_angles(S), cfg.operation.crank_speed, damping="none").K_structural
+    K = assemble(model, boundary_angles(S), 0.0, damping="none").K_structural    # the link angles only
     try:
         L = np.linalg.cholesky(K)
     except np.linalg.LinAlgError as exc:

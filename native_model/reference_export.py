@@ -143,20 +143,20 @@ def element_stage(model: LinkageModel, crank_angle: float, omega: float) -> tupl
     return info, out
 
 
-def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
-    """Assembly, frozen modes, complex modes and controller at the reference angles."""
-    cfg = model.cfg
-    sys_ = assemble(model, angles, cfg.operation.crank_speed)
+def angle_stages(model: LinkageModel, settings: Propagation, angles: np.ndarray) -> dict:
+    """Assembly, frozen modes, complex modes and controller at the reference angles, with the
+    crank speed, damping, retained modes and designed controller of `settings`."""
+    w, law = settings.crank_speed, settings.control
+    sys_ = assemble(model, angles, w, damping=settings.damping, ratio=settings.damping_ratio)
     fm = frozen_modes(model, angles, min(FROZEN_COUNT, model.n_dof))
     cm = complex_modes(sys_, track=False)
-    ctrl = design(cm, cfg.control.controlled_modes, cfg.control.target_damping_ratio,
-                  cfg.control.reference_fraction)
+    ctrl = design(cm, law.controlled_modes, law.target_damping_ratio, law.reference_fraction)
     out = {f"assembly.{k}": getattr(sys_, k) for k in ("M", "C", "K", "P", "D_a", "D_s")}
     out.update(split_arrays("assembly", ("M", "C", "K", "P"),
-                            assembled_terms(model, term_constants(model), angles,
-                                            cfg.operation.crank_speed)))
+                            assembled_terms(model, term_constants(model), angles, w, settings.damping,
+                                            settings.damping_ratio)))
     out["frozen_modes.frequencies_hz"] = np.array([f.frequencies_hz for f in fm])
-    out["complex_modes.eigenvalues"] = cm.lam[:, 0:2 * cfg.control.retained_modes:2]
+    out["complex_modes.eigenvalues"] = cm.lam[:, 0:2 * settings.retained:2]
     out["controller.F"] = ctrl.F
     out["controller.Fx"] = ctrl.Fx
     out["controller.v2"] = ctrl.v2
@@ -164,9 +164,11 @@ def angle_stages(model: LinkageModel, angles: np.ndarray) -> dict:
     return out
 
 
-def response_stage(model: LinkageModel, S: int) -> dict:
-    """Steady uncontrolled and controlled (unsaturated, monodromy) cycles, S+1 boundaries."""
-    prop = precompute(model, Propagation.of(model.cfg, S, control=True, scheme="paper"))  # outputs at the S + 1 boundaries
+def response_stage(model: LinkageModel, settings: Propagation) -> dict:
+    """Steady uncontrolled and controlled (unsaturated, monodromy) cycles with `settings` (the
+    paper scheme: outputs at the S + 1 boundaries)."""
+    prop = precompute(model, settings)
+    S = settings.subintervals
     bnd = np.arange(S + 1) * 2 * np.pi / S
     Cmid = model.outputs.coupler_midpoint.at(bnd)
     Ds = model.outputs.sensor_voltages.at(bnd)
@@ -220,8 +222,9 @@ def compute_bundle(cfg: Config, arrays_file: str) -> tuple[dict, dict]:
     omega = cfg.operation.crank_speed
     angles = np.radians(REFERENCE_ANGLES_DEG)
     info, arrays = element_stage(model, np.radians(ELEMENT_STATE_ANGLE_DEG), omega)
-    arrays.update(angle_stages(model, angles))
-    arrays.update(response_stage(model, RESPONSE_SUBINTERVALS))
+    settings = Propagation.of(cfg, RESPONSE_SUBINTERVALS, control=True, scheme="paper")
+    arrays.update(angle_stages(model, settings, angles))
+    arrays.update(response_stage(model, settings))
     meta = {
         "format": {"name": FORMAT_NAME, "version": FORMAT_VERSION},
         "flexlink_version": importlib.metadata.version("flexlink"),

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from native_model.assembly import LinkageModel, build_model
+from native_model.assembly import LinkageModel, build_model, check_model_of
 from native_model.cycle_metrics import cycle_metrics
 from native_model.errors import InputError, NumericalError
 from native_model.geometric import FIXED_POINT_TOL, dynamic_march, dynamic_steady_state
@@ -179,8 +179,9 @@ def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict
     raises :class:`NumericalError`). Returns the run and the fixed-point record."""
     try:
         with np.errstate(all="ignore"):   # a diverging iteration is reported below, once
-            tr = dynamic_march(model, S, cycles, None, path=path)
-            st = dynamic_steady_state(model, S, path=path)
+            settings = Propagation.of(cfg, S, path=path)
+            tr = dynamic_march(model, settings, cycles, None)
+            st = dynamic_steady_state(model, settings)
     except NumericalError as exc:
         raise NumericalError(f"the dynamic geometric-stiffness iteration at {S} subintervals per cycle "
                              f"failed: {exc}") from None
@@ -268,8 +269,9 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
 
 
 def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
-              subintervals: int | None = None, path: str = "full", mesh="paper",
-              progress=None, scheme: str = "radau", tolerance: float = DEFAULT_TOLERANCE) -> Study:
+              subintervals: int | None = None, path: str = "full", mesh=None,
+              progress=None, scheme: str = "radau", tolerance: float = DEFAULT_TOLERANCE,
+              model: LinkageModel | None = None) -> Study:
     """Run the uncontrolled and/or controlled case of the paper's example.
 
     Every case is run at two step sizes; the reported one is the finer, with the difference
@@ -288,11 +290,19 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         steps per gain subinterval 1 and 2.
     path : {"full", "modal"}
         Full-state reference or the paper's truncated modal path (always the paper scheme).
+    mesh : str, int, Mesh or None
+        The mesh of the model built here (None: ``"paper"``); with `model`, None or its mesh.
     scheme : {"radau", "paper"}
     tolerance : float
         Target of the automatic step choice.
     progress : callable or None
         ``progress(total_cycles)`` returns an object with ``update(n)`` and ``close()``.
+    model : LinkageModel or None
+        The model to run (None: built here from `cfg`), e.g. one model for every point of a
+        speed sweep: every propagation setting (crank speed, damping, control, steps) comes
+        from `cfg`, never from the model. Refused (:class:`InputError`, naming the first
+        differing key) unless built from a configuration that defines the same model
+        (:func:`~native_model.assembly.check_model_of`).
     """
     if control not in ("off", "on", "both"):
         raise InputError(f"expected off, on or both, got {control!r}", "control")
@@ -316,7 +326,10 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     if scheme == "paper" and subintervals is not None and (int(subintervals) % 2 or int(subintervals) < 8):
         raise InputError(f"expected an even number of at least 8 with the paper scheme (its time-error "
                          f"estimate halves it), got {subintervals}", "subintervals")
-    model = build_model(cfg, mesh)
+    if model is None:
+        model = build_model(cfg, "paper" if mesh is None else mesh)
+    else:
+        check_model_of(model, cfg, mesh)
     names = [n for n, on in (("uncontrolled", control != "on"), ("controlled", control != "off")) if on]
     limit = cfg.control.actuator_limit_V
     bar = progress(cycles * len(names)) if progress else None
@@ -362,7 +375,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         bar.close()
     settings = {"cycles": cycles, "subintervals": cfg.simulation.subintervals if subintervals is None else int(subintervals),
                 "scheme": scheme, "tolerance": tolerance,
-                "path": path, "mesh": str(mesh), "dof": model.n_dof,
+                "path": path, "mesh": model.mesh.spec, "dof": model.n_dof,
                 "crank_speed_rpm": cfg.operation.crank_speed_rpm, "damping_model": cfg.model.damping,
                 "damping_ratio": cfg.model.damping_ratio, "geometric_stiffness": cfg.model.geometric_stiffness,
                 "retained_modes": cfg.control.retained_modes,

@@ -145,12 +145,13 @@ def element_terms(consts: dict, e: int, state) -> dict:
     return {name: local_matrices(c[e], *state) for name, c in consts.items()}
 
 
-def assembled_terms(model: LinkageModel, consts: dict, crank_angle, omega: float) -> dict:
+def assembled_terms(model: LinkageModel, consts: dict, crank_angle, omega: float, damping: str,
+                    ratio: float) -> dict:
     """Term name -> ``(M, C, K, P)`` assembled at the crank angles, plus ``physical_damping``.
 
-    Each term is assembled with the model's own assembly (no physical damping); the
-    configured damping's share of ``C`` and ``K`` is the difference of the model assembled
-    with and without it.
+    Each term is assembled with the model's own assembly (no physical damping); the share of
+    ``C`` and ``K`` of the physical damping model `damping` of `ratio` is the difference of the
+    model assembled with and without it.
     """
     out = {}
     cfg = model.cfg
@@ -160,7 +161,7 @@ def assembled_terms(model: LinkageModel, consts: dict, crank_angle, omega: float
             len(cfg.sensors)))
         s = assemble(part, crank_angle, omega, damping="none")
         out[name] = (s.M, s.C, s.K, s.P)
-    full = assemble(model, crank_angle, omega)
+    full = assemble(model, crank_angle, omega, damping=damping, ratio=ratio)
     bare = assemble(model, crank_angle, omega, damping="none")
     out["physical_damping"] = (np.zeros_like(full.M), full.C - bare.C, full.K - bare.K,
                                np.zeros_like(full.P))

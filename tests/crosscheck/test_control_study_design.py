@@ -64,7 +64,7 @@ def test_recovery_error_on_the_uncontrolled_steady_cycle(patch_ends):
     N = model.n_dof
     ang = boundary_angles(S)
     T = recovered_state_maps(model, ang)
-    y = periodic_state(held_input_maps(model, S), np.zeros((S, len(model.cfg.actuators))))[:-1]
+    y = periodic_state(held_input_maps(model, Propagation.of(model.cfg, S)), np.zeros((S, len(model.cfg.actuators))))[:-1]
     ym = _measured(y, m, N)
 
     def err(maps):

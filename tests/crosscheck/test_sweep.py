@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import OrderedDict
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ import scipy.linalg
 from scipy.optimize import brentq
 from scipy.special import mathieu_a, mathieu_b
 
+from crosscheck import sweep
 from crosscheck.cli import main
 from crosscheck.outputs import take_lock, to_jsonable
 from crosscheck.sweep import (
@@ -132,21 +134,66 @@ def test_a_fresh_sweep_keeps_no_point_files_of_an_earlier_one(paper_cfg, tmp_pat
 
 
 # --- the per-point computation -------------------------------------------------------------
-def test_two_point_sweep_equals_two_direct_runs_bit_for_bit(paper_cfg, tmp_path):
-    """The sweep's point is the single-speed study: every metric identical to the last bit."""
-    spec = SweepSpec(control="both", cycles=2, subintervals=120)
-    summary, paths = run_sweep(paper_cfg, [(SPEED_KEY, [300.0, 500.0])], spec, tmp_path, serial=True)
-    assert summary["counts"] == {"points": 2, "ok": 2, "failed": 0, "resumed": 0}
+def _count_builds(monkeypatch) -> list:
+    """Count the models built from here on, by the sweep and by studies (the sweep's kept
+    models forgotten first)."""
+    import native_model.assembly as assembly
+    import native_model.study as study
+
+    calls, real = [], assembly.build_model
+
+    def counted(*a, **k):
+        calls.append(a)
+        return real(*a, **k)
+    monkeypatch.setattr(sweep, "_models", OrderedDict())
+    monkeypatch.setattr(assembly, "build_model", counted)
+    monkeypatch.setattr(study, "build_model", counted)
+    return calls
+
+
+def test_speed_sweep_builds_one_model_and_equals_direct_runs_bit_for_bit(paper_cfg, tmp_path, monkeypatch):
+    """A three-point speed sweep builds the model once (the points differ in a propagation
+    setting only) and every point's numbers are those of the single-speed study run directly
+    on a fresh model, to the last bit: the studies' metrics, the frozen frequencies and the
+    step check (each computed again with the kept models forgotten: three more builds)."""
+    spec = SweepSpec(control="both", cycles=1, subintervals=40)
+    builds = _count_builds(monkeypatch)
+    summary, paths = run_sweep(paper_cfg, [(SPEED_KEY, [300.0, 400.0, 500.0])], spec, tmp_path, serial=True)
+    assert summary["counts"] == {"points": 3, "ok": 3, "failed": 0, "resumed": 0}
+    assert len(builds) == 1
     for rec in summary["points"]:
-        st = run_study(with_overrides(paper_cfg, operation={"crank_speed_rpm": rec["point"][SPEED_KEY]}),
-                       "both", cycles=2, subintervals=120)
+        cfg = with_overrides(paper_cfg, operation={"crank_speed_rpm": rec["point"][SPEED_KEY]})
+        st = run_study(cfg, "both", cycles=1, subintervals=40)
         for name, case in st.cases.items():
             direct = to_jsonable(case.metrics)
             for key, value in rec["native"][name].items():
                 assert value == direct[key], (name, key)  # exact equality: the same computation
+        monkeypatch.setattr(sweep, "_models", OrderedDict())
+        fresh = {}
+        sweep.point_metrics(cfg, spec, fresh)
+        for key in ("frozen_hz", "native", "step_check"):
+            assert to_jsonable(fresh[key]) == rec[key], key
         # the point file on disk holds the same record (JSON round trip of floats is exact)
         assert json.loads((tmp_path / "points" / f"{rec['id']}.json").read_text())["native"] == rec["native"]
+    assert len(builds) == 1 + 3 + 3                           # + the direct studies and the fresh points
     assert {p.name for p in paths} >= {"sweep.json", "sweep.html", "campbell.png", "floquet.png", "peak.png"}
+
+
+def test_a_sweep_over_a_model_key_builds_a_model_per_value(paper_cfg, tmp_path, monkeypatch):
+    """Points that differ in a model-defining key (a patch length) get their own models; a
+    grid of two patch lengths by two speeds builds two, and each point is its own
+    configuration's study (the coupler sensor's length changes the coupler midpoint's peak)."""
+    spec = SweepSpec(control="off", cycles=1, subintervals=40, step_check=False)
+    builds = _count_builds(monkeypatch)
+    params = [(SPEED_KEY, [300.0, 500.0]), ("patches.3.length_mm", [30.0, 40.0])]
+    summary, _ = run_sweep(paper_cfg, params, spec, tmp_path, serial=True)
+    assert summary["counts"]["ok"] == 4 and len(builds) == 2
+    for rec in summary["points"]:
+        cfg = with_point(paper_cfg, rec["point"])
+        direct = to_jsonable(run_study(cfg, "off", cycles=1, subintervals=40).cases["uncontrolled"].metrics)
+        assert all(rec["native"]["uncontrolled"][k] == direct[k] for k in rec["native"]["uncontrolled"])
+    peaks = {tuple(r["point"].values()): r["native"]["uncontrolled"]["steady_peak_m"]["y"] for r in summary["points"]}
+    assert peaks[(300.0, 30.0)] != peaks[(300.0, 40.0)]
 
 
 @pytest.mark.exudyn

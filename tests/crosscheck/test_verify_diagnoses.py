@@ -19,6 +19,7 @@ from native_model.assembly import System, build_model
 from native_model.modes import first_order
 from native_model.parameters import with_overrides
 from native_model.reference_export import angle_stages, element_stage
+from native_model.simulation import Propagation
 from reference_bundle.files import DEFAULT_REFERENCE
 from reference_bundle.spec import SPECS
 
@@ -38,7 +39,8 @@ def model_stages(cfg, meta) -> dict:
     st = meta["settings"]
     _, arrays = element_stage(model, np.radians(st["element_state"]["crank_angle_deg"]),
                               st["crank_speed_rad_s"])
-    arrays.update(angle_stages(model, np.radians(st["crank_angles_deg"])))
+    settings = Propagation.of(cfg, control=True, scheme="paper")
+    arrays.update(angle_stages(model, settings, np.radians(st["crank_angles_deg"])))
     return sums_only(arrays)
 
 

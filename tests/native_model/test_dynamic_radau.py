@@ -9,6 +9,7 @@ from native_model import geometric as gs
 from native_model.assembly import build_model
 from native_model.errors import InputError
 from native_model.parameters import with_overrides
+from native_model.simulation import Propagation
 
 
 def _model(paper_cfg, damping="stiffness"):
@@ -33,7 +34,7 @@ def test_radau_fixed_point_converges_and_agrees_with_the_paper_schemes(paper_cfg
     model = _model(paper_cfg)
     radau = {}
     for n in (90, 180, 360):
-        sol = gs.dynamic_steady_cycle(model, n, tol=1e-9)
+        sol = gs.dynamic_steady_cycle(model, Propagation.of(model.cfg, n), tol=1e-9)
         assert sol.change[0] < 1e-9 and sol.result.floquet_max_abs < 1.0
         radau[n] = _mid(model, sol.result.response.q)          # 360 samples (1 degree) each
     ref = radau[360]
@@ -42,15 +43,16 @@ def test_radau_fixed_point_converges_and_agrees_with_the_paper_schemes(paper_cfg
     assert np.log2(e90 / e180) >= 4.0 and e180 < 1e-4
     paper = {}
     for S in (360, 720, 1440):
-        q = gs.dynamic_steady_state(model, S, tol=1e-9).result.response.q    # boundaries (S + 1)
+        q = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S), tol=1e-9).result.response.q    # boundaries (S + 1)
         paper[S] = _mid(model, q)[:: S // 180]                                # every 2 degrees
     diffs = [np.abs(paper[S] - ref[::2]).max() / scale for S in (360, 720, 1440)]
     assert diffs[0] > 3 * diffs[1] and diffs[1] > 3 * diffs[2] and diffs[2] < 1e-2, diffs
 
 
 def test_radau_fixed_point_needs_sparse_damping(paper_cfg):
+    modal = _model(paper_cfg, "modal")
     with pytest.raises(InputError, match="damping"):
-        gs.dynamic_steady_cycle(_model(paper_cfg, "modal"), 60)
+        gs.dynamic_steady_cycle(modal, Propagation.of(modal.cfg, 60))
 
 
 def test_radau_transient_from_rest_reaches_the_radau_steady_cycle(paper_cfg):
@@ -60,10 +62,10 @@ def test_radau_transient_from_rest_reaches_the_radau_steady_cycle(paper_cfg):
     cycles with |mu_max|^n < 1e-6 the marched cycle equals the periodic one to 1e-5 of the
     peak (fixed points converged to 1e-9)."""
     model = _model(paper_cfg)
-    steady = gs.dynamic_steady_cycle(model, 120, tol=1e-9)
+    steady = gs.dynamic_steady_cycle(model, Propagation.of(model.cfg, 120), tol=1e-9)
     n = int(np.ceil(np.log(1e-6) / np.log(steady.result.floquet_max_abs)))
     assert 5 <= n <= 60
-    qs = gs.QuasiStaticSteps.of(model, 120)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, 120))
     run = gs.dynamic_transient(qs, n, tol=1e-9)
     assert len(run.iterations) == n and max(run.change) < 1e-9
     a, b = _mid(model, run.result.q[-361:]), _mid(model, steady.result.response.q)

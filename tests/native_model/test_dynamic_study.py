@@ -9,7 +9,7 @@ from crosscheck import cli
 from native_model import geometric as gs
 from native_model.errors import InputError
 from native_model.parameters import default_config_path, with_overrides
-from native_model.simulation import march
+from native_model.simulation import Propagation, march
 from native_model.study import run_study
 
 #: Subintervals per cycle (the default; the study's step-doubling estimate also runs S/2 =
@@ -49,8 +49,8 @@ def test_study_steady_cycle_is_the_fixed_point(dynamic_study):
     assert st.settings["geometric_stiffness"] == "dynamic" and st.settings["scheme"] == "paper"
 
     model = st.model
-    base, ang, qs, prop, corr = gs._quasi_static_start(model, S, {"path": "full", "control": False})
-    ss_q = gs.dynamic_steady_state(model, S).result.response.q
+    base, ang, qs, prop, corr = gs._quasi_static_start(model, Propagation.of(model.cfg, S, path="full"))
+    ss_q = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S)).result.response.q
     own = gs.element_strains(base, ss_q, ang)
     again, r = _one_more_iteration(model, (ss_q, own), prop, corr, ang)
     assert gs._relative_change(again, own) < gs.FIXED_POINT_TOL

@@ -64,7 +64,7 @@ def test_dynamic_fixed_point_is_the_model_with_its_own_strains(paper_cfg):
     model = build_model(cfg)
     diffs = []
     for S in (180, 360):
-        sol = gs.dynamic_steady_state(model, S, tol=1e-9)
+        sol = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S), tol=1e-9)
         assert sol.change[0] < 1e-9
         direct = steady_state(precompute(gs.with_strains(model, sol.strains), Propagation.of(model.cfg, S, scheme="paper")))
         a, b = _mid(model, sol.result.response.q, S), _mid(model, direct.response.q, S)

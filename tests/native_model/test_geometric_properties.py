@@ -16,7 +16,7 @@ from native_model import geometric as gs
 from native_model.assembly import assemble, build_model
 from native_model.errors import InputError, NumericalError
 from native_model.parameters import with_overrides
-from native_model.simulation import MapClosedLoop, MapOpenLoop
+from native_model.simulation import MapClosedLoop, MapOpenLoop, Propagation
 
 S = 180          # paper-scheme subintervals: converges in 17 iterations (0.2 s)
 STEPS = 60       # Radau steps of the transient
@@ -31,7 +31,7 @@ def model(paper_cfg):
 
 @pytest.fixture(scope="module")
 def steady(model):
-    return gs.dynamic_steady_state(model, S)
+    return gs.dynamic_steady_state(model, Propagation.of(model.cfg, S))
 
 
 def _velocity_feedback(model, n, gain=1e4, offset=20.0):
@@ -80,7 +80,7 @@ def test_fixed_point_starts_from_the_quasi_static_strains(model):
     """With a tolerance every change meets, the iteration stops after its first iterate, and
     the change it reports is that iterate's from the quasi-static strains at the boundaries
     (the start): the element strains of the quasi-static response ``K_structural q = P``."""
-    sol = gs.dynamic_steady_state(model, S, tol=np.inf)
+    sol = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S), tol=np.inf)
     assert sol.iterations == [1]
     ang = np.arange(S + 1) * 2 * np.pi / S
     base = gs._base(model)
@@ -95,7 +95,7 @@ def test_the_iteration_cap_is_the_number_of_iterations_allowed(model, steady, mo
     converging (NumericalError) with a cap of n - 1."""
     n = steady.iterations[0]
     assert 2 < n < gs.FIXED_POINT_MAX
-    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_state(model, S), n)
+    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_state(model, Propagation.of(model.cfg, S)), n)
 
 
 def test_an_unstable_quasi_static_loop_is_reported(model, monkeypatch):
@@ -108,7 +108,7 @@ def test_an_unstable_quasi_static_loop_is_reported(model, monkeypatch):
         return Phi * (1.3 / np.max(np.abs(np.linalg.eigvals(Phi)))), yp
     monkeypatch.setattr(MapOpenLoop, "monodromy", scaled)
     with pytest.raises(NumericalError, match="unstable"):
-        gs.dynamic_steady_state(model, S)
+        gs.dynamic_steady_state(model, Propagation.of(model.cfg, S))
 
 
 def test_a_non_finite_iterate_is_a_numerical_failure(model, monkeypatch):
@@ -116,7 +116,7 @@ def test_a_non_finite_iterate_is_a_numerical_failure(model, monkeypatch):
     (NumericalError, exit 3), not a crash of the linear solve."""
     monkeypatch.setattr(gs, "geometric_force", lambda *a: np.full((S, model.n_dof), np.nan))
     with pytest.raises(NumericalError, match="diverges"):
-        gs.dynamic_steady_state(model, S)
+        gs.dynamic_steady_state(model, Propagation.of(model.cfg, S))
 
 
 def test_controlled_dynamic_steady_cycle_applies_its_law_and_is_damped_by_it(model, steady):
@@ -126,7 +126,7 @@ def test_controlled_dynamic_steady_cycle_applies_its_law_and_is_damped_by_it(mod
     1e-10), the cycle differs from the open loop (measured 4.9 % of the peak) and the added
     damping lowers the largest Floquet multiplier modulus (measured 0.335 open, 0.186 closed)."""
     Fx, v2 = _velocity_feedback(model, S)
-    sol = gs.dynamic_steady_state(model, S, control=True, gains=(Fx, v2))
+    sol = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S, control=True, gains=(Fx, v2)))
     assert isinstance(sol.propagators, MapClosedLoop)
     r = sol.result.response
     y = _state(r)
@@ -145,7 +145,7 @@ def test_quasi_static_steps_hold_the_quasi_static_strains_at_their_stages(model)
     linearly from every degree: equal to the strains computed at those angles to the
     interpolation error (h^2/8 |eps''| with h = 1 degree: measured 8.0e-5 of the peak strain,
     tol 2e-4)."""
-    qs = gs.QuasiStaticSteps.of(model, STEPS)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, STEPS))
     n = STEPS
     from native_model.collocation import RADAU_C
     ang = ((np.arange(n)[:, None] + RADAU_C[None, :]) * 2 * np.pi / n).ravel()
@@ -158,7 +158,7 @@ def test_quasi_static_steps_hold_the_quasi_static_strains_at_their_stages(model)
 def test_dynamic_transient_output_resolution_and_cycle_count(model):
     """One cycle is a valid transient (zero is not); the output resolution asked for is the
     response's sampling (6 degrees: 61 samples a cycle)."""
-    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, STEPS, resolution_deg=6.0))
     run = gs.dynamic_transient(qs, 1)
     assert len(run.iterations) == 1 and run.result.time.shape == (61,)
     np.testing.assert_allclose(np.degrees(run.result.crank_angle), np.arange(61) * 6.0, rtol=0, atol=1e-9)
@@ -171,7 +171,7 @@ def test_controlled_dynamic_transient_saturates_at_the_limit(model):
     voltage is within the limit, the steps at which the law exceeds it apply exactly +-15 V
     and are flagged saturated; open loop (``open_loop``) applies none."""
     Fx, v2 = _velocity_feedback(model, STEPS)
-    qs = gs.QuasiStaticSteps.of(model, STEPS, gains=(Fx, v2), resolution_deg=6.0)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, STEPS, control=True, gains=(Fx, v2), resolution_deg=6.0))
     assert qs.propagators.controlled
     run = gs.dynamic_transient(qs, 2, limit=15.0).result
     assert np.all(np.abs(run.voltages) <= 15.0)
@@ -211,7 +211,7 @@ def test_dynamic_march_joins_its_cycles_and_decays_to_the_steady_cycle(model, st
     Floquet multiplier (0.335): measured factors 0.45, 0.26, 0.30; asserted < 0.6 per cycle
     and < 5 % of the peak after the fourth (measured 3.9 %)."""
     w = model.cfg.operation.crank_speed
-    run3, run4 = gs.dynamic_march(model, S, 3), gs.dynamic_march(model, S, 4)
+    run3, run4 = gs.dynamic_march(model, Propagation.of(model.cfg, S), 3), gs.dynamic_march(model, Propagation.of(model.cfg, S), 4)
     _check_joined(run3, run4, S, w)
     ang = np.arange(S + 1) * 2 * np.pi / S
     base = gs._base(model)
@@ -230,18 +230,18 @@ def test_controlled_dynamic_march_saturates_at_the_limit(model):
     15 V: every applied voltage within the limit, the saturated subintervals at exactly
     +-15 V; unlimited, the law exceeds it."""
     gains = _velocity_feedback(model, S)
-    run = gs.dynamic_march(model, S, 2, limit=15.0, control=True, gains=gains).result
+    run = gs.dynamic_march(model, Propagation.of(model.cfg, S, control=True, gains=gains), 2, limit=15.0).result
     sat = np.asarray(run.saturated, bool)
     assert sat.any() and np.all(np.abs(run.voltages) <= 15.0)
     assert np.all(np.max(np.abs(run.voltages[sat]), axis=1) == 15.0)
-    free = gs.dynamic_march(model, S, 2, control=True, gains=gains).result
+    free = gs.dynamic_march(model, Propagation.of(model.cfg, S, control=True, gains=gains), 2).result
     assert np.max(np.abs(free.voltages)) > 15.0 and not np.any(free.saturated)
 
 
 def test_dynamic_transient_joins_its_cycles(model):
     """The Radau transient (dense output every 6 degrees): as the paper scheme's, and its strain
     tables are the stage strains of each cycle (non-periodic, at the stage angles)."""
-    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, STEPS, resolution_deg=6.0))
     run3, run4 = gs.dynamic_transient(qs, 3), gs.dynamic_transient(qs, 4)
     _check_joined(run3, run4, 60, model.cfg.operation.crank_speed)
     assert run3.propagators is qs.propagators                # the quasi-static steps, built once
@@ -256,7 +256,7 @@ def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(
     solve's residual (SHOOTING_RTOL = 1e-10; measured 6.7e-12 of the peak state, tol 1e-9), its
     strain table holds the element strains of its own stage displacements at the stage angles,
     its iteration count is the cap it needs (n converges, n - 1 is reported as not converging)."""
-    sol = gs.dynamic_steady_cycle(model, STEPS)
+    sol = gs.dynamic_steady_cycle(model, Propagation.of(model.cfg, STEPS))
     y = _state(sol.result.response)
     assert np.abs(y[0] - sol.result.y0).max() <= 1e-12 * np.abs(y).max()
     assert np.abs(y[-1] - sol.result.y0).max() <= 1e-9 * np.abs(y).max()
@@ -265,7 +265,7 @@ def test_radau_dynamic_steady_cycle_is_periodic_and_tabulates_its_stage_strains(
     np.testing.assert_array_equal(sol.strains.strains, gs.element_strains(gs._base(model), stage_q, sol.strains.angles))
     n = sol.iterations[0]
     assert len(sol.change) == 1 and sol.change[0] < gs.FIXED_POINT_TOL and 2 < n
-    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_cycle(model, STEPS), n)
+    _assert_cap_is_the_iterations_allowed(monkeypatch, lambda: gs.dynamic_steady_cycle(model, Propagation.of(model.cfg, STEPS)), n)
 
 
 def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(model, monkeypatch):
@@ -275,9 +275,9 @@ def test_iteration_counts_are_the_periodic_solves_and_the_transient_cap_holds(mo
     calls = []
     real = gs.steady_state
     monkeypatch.setattr(gs, "steady_state", lambda prop: calls.append(1) or real(prop))
-    sol = gs.dynamic_steady_cycle(model, STEPS)
+    sol = gs.dynamic_steady_cycle(model, Propagation.of(model.cfg, STEPS))
     assert sol.iterations == [len(calls)]
-    qs = gs.QuasiStaticSteps.of(model, STEPS, resolution_deg=6.0)
+    qs = gs.QuasiStaticSteps.of(model, Propagation.of(model.cfg, STEPS, resolution_deg=6.0))
     passes = []
     march = gs.march
     monkeypatch.setattr(gs, "march", lambda *a, **k: passes.append(1) or march(*a, **k))
@@ -325,7 +325,7 @@ def test_controlled_fixed_point_is_the_closed_loop_with_its_own_strains(model):
     out of the closed loop's affine term gives 0.31."""
     from native_model.simulation import Propagation, precompute, steady_state
     Fx, v2 = _velocity_feedback(model, S)
-    sol = gs.dynamic_steady_state(model, S, control=True, gains=(Fx, v2))
+    sol = gs.dynamic_steady_state(model, Propagation.of(model.cfg, S, control=True, gains=(Fx, v2)))
     settings = Propagation.of(model.cfg, S, scheme="paper", control=True, gains=(Fx, v2))
     direct = steady_state(precompute(gs.with_strains(model, sol.strains), settings))
     qa, qb = sol.result.response.q, direct.response.q

@@ -17,6 +17,7 @@ from native_model.periodic_plant import (
     midpoint_output,
     periodic_policy,
 )
+from native_model.simulation import Propagation
 
 S, HOLD = 48, 2
 #: KKT residuals of an exact vertex (HiGHS) / active-set (qpOASES) solution are round-off of
@@ -27,7 +28,7 @@ KKT_TOL = 1e-7
 @pytest.fixture(scope="module")
 def plant(paper_cfg):
     model = build_model(paper_cfg, "paper")
-    maps = held_input_maps(model, S)
+    maps = held_input_maps(model, Propagation.of(model.cfg, S))
     C = midpoint_output(model, S)
     return model, maps, C, affine_cycle(maps, C, HOLD)
 

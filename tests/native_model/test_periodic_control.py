@@ -20,6 +20,7 @@ from native_model.periodic_plant import (
     midpoint_output,
     sensor_output,
 )
+from native_model.simulation import Propagation
 
 S, HOLD = 48, 2
 
@@ -27,7 +28,7 @@ S, HOLD = 48, 2
 @pytest.fixture(scope="module")
 def design(paper_cfg):
     model = build_model(paper_cfg, "paper")
-    fine = held_input_maps(model, S)
+    fine = held_input_maps(model, Propagation.of(model.cfg, S))
     c = coarsen(fine, HOLD)
     C = midpoint_output(model, S)[::HOLD]
     Q = np.einsum("kpi,kpj->kij", C, C) / 1e-6 + 1e-3 * np.eye(c.n_states)
