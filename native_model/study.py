@@ -193,15 +193,20 @@ def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict
     return _sampled(model, cfg, tr.propagators, tr.result, st.result, smid), record
 
 
+def _steps_per_cycle(prop) -> int:
+    """Time steps of one cycle of `prop` (Radau steps, or the paper scheme's subintervals)."""
+    return prop.subintervals * getattr(prop.open_loop, "steps_per_map", 1)
+
+
 def _dynamic_case(model, cfg, cycles: int, path: str, subintervals: int | None, tolerance: float):
     """:func:`_dynamic_run` at ``S/2`` and ``S`` (paper scheme): ``(fine run, estimate,
-    fixed-point record of the fine run)``."""
+    fixed-point record of the fine run, steps per cycle of both)``."""
     S = cfg.simulation.subintervals if subintervals is None else int(subintervals)
     coarse, _ = _dynamic_run(model, cfg, cycles, S // 2, path)
     fine, record = _dynamic_run(model, cfg, cycles, S, path)
     est = _difference(fine, coarse, False)
     est["meets_tolerance"] = bool(max(est.values()) <= tolerance)
-    return fine, est, record
+    return fine, est, record, [_steps_per_cycle(coarse.prop), _steps_per_cycle(fine.prop)]
 
 
 def _with_steady(model, cfg, run: _Run) -> _Run:
@@ -229,7 +234,8 @@ def _difference(fine: _Run, coarse: _Run, on: bool) -> dict:
 
 def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
                     subintervals: int | None, tolerance: float):
-    """Run a case at two step sizes (half and full): ``(fine run, estimate)``.
+    """Run a case at two step sizes (half and full): ``(fine run, estimate, steps per cycle of
+    every step size run, in order)``.
 
     Adaptive (Radau, full path, no given `subintervals`): the steps are doubled until the
     transient's estimate meets `tolerance` (controlled: steps per gain subinterval 3, 6, 12, 24;
@@ -256,16 +262,18 @@ def _converged_case(model, cfg, on: bool, cycles: int, scheme: str, path: str,
     if radau and on:
         design = (first.plant.modes, first.controller)
     coarse = _run_case(model, cfg, first, on, cycles)
+    ladder = [_steps_per_cycle(first)]
     levels = (AUTO_MAX_CONTROLLED_DOUBLINGS if on else AUTO_MAX_DOUBLINGS) if adaptive else 1
     for level in range(1, levels + 1):
         fine = _run_case(model, cfg, build(level), on, cycles)
+        ladder.append(_steps_per_cycle(fine.prop))
         if level == levels or _difference(fine, coarse, on)["transient"] <= tolerance:
             break
         coarse = fine
     fine, coarse = _with_steady(model, cfg, fine), _with_steady(model, cfg, coarse)
     est = _difference(fine, coarse, on)
     est["meets_tolerance"] = bool(max(est.values()) <= tolerance)
-    return fine, est
+    return fine, est, ladder
 
 
 def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
@@ -337,9 +345,9 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
     for name in names:
         on = name == "controlled"
         if dynamic:
-            run, est, fixed = _dynamic_case(model, cfg, cycles, path, subintervals, tolerance)
+            run, est, fixed, ladder = _dynamic_case(model, cfg, cycles, path, subintervals, tolerance)
         else:
-            run, est = _converged_case(model, cfg, on, cycles, scheme, path, subintervals, tolerance)
+            run, est, ladder = _converged_case(model, cfg, on, cycles, scheme, path, subintervals, tolerance)
         if bar is not None:
             bar.update(cycles)
         p, resp, ss = run.prop, run.resp, run.ss
@@ -351,7 +359,7 @@ def run_study(cfg: Config, control: str = "both", cycles: int | None = None,
         m = {"floquet_max_abs": ss.floquet_max_abs,
              "last_cycle": cycle_metrics(resp.time, run.mid, T).as_dict(),
              "periodic_steady": cycle_metrics(cycle_time, smid, T).as_dict(),
-             "steps_per_cycle": p.subintervals * getattr(p.open_loop, "steps_per_map", 1),
+             "steps_per_cycle": _steps_per_cycle(p), "steps_per_cycle_ladder": ladder,
              "time_error_estimate": est}
         if dynamic:
             m["geometric_stiffness_fixed_point"] = fixed

@@ -13,7 +13,11 @@ the load average at the start and end is recorded). Reports:
 * the cost of the uncontrolled steady state against the DOF (2 ... 32 elements per link) at
   the same steps per cycle, with the fitted exponent of cost ~ N^p (and a plot with ``--out``);
 * ``run_study`` (what ``flexlink simulate --control both`` computes, without figures) on the
-  paper's example, with its time-error estimates;
+  paper's example, with its time-error estimates, and its floor on this machine: the LAPACK
+  stage solves of every Radau step its cases computed (the steps per cycle of each step size
+  the study reports, times one step's stage solve timed on the example's own stage systems)
+  plus the controller design; whether the target is reachable with this method can be read
+  from it;
 * the controller design at S = 360 as the simulation does it (system at the S mid-angles,
   retained complex modes by continuation, gains: :func:`native_model.control.design_at`).
 
@@ -152,6 +156,46 @@ def controller_design(cfg, repeats: int) -> dict:
     return median_times(lambda: design_at(assemble(model, mid, cfg.operation.crank_speed), cfg.control), repeats)
 
 
+#: Stage systems of the controlled case timed for the floor of ``simulate --control both`` (one batch).
+FLOOR_BATCH = 64
+
+
+def stage_solve_time(cfg, steps_per_cycle: int, repeats: int) -> float:
+    """CPU time (s) per Radau step of the stage solve alone: LAPACK ``dgesv`` of a step's 3N
+    stage system with its 2N + 1 + 3 n_a right-hand sides
+    (:func:`native_model.collocation.solve_stage_systems`, as the study calls it), the median of
+    `repeats` solves of a batch of the paper example's own stage systems at `steps_per_cycle`
+    (copied back before each, outside the timing)."""
+    from native_model.assembly import build_model
+    from native_model.collocation import RADAU_C, solve_stage_systems
+    from native_model.stage_systems import stage_systems
+
+    model = build_model(cfg)
+    w = cfg.operation.crank_speed
+    h = 2 * np.pi / w / steps_per_cycle
+    Jt, Rt = stage_systems(model, w * h * (np.arange(FLOOR_BATCH)[:, None] + RADAU_C[None, :]), w, h)
+    J, R = Jt.copy(), Rt.copy()
+    cpu = []
+    for _ in range(max(1, repeats)):
+        J[:], R[:] = Jt, Rt
+        c0 = time.process_time()
+        solve_stage_systems(J, R)
+        cpu.append((time.process_time() - c0) / FLOOR_BATCH)
+    return statistics.median(cpu)
+
+
+def simulate_floor(metrics: dict, solve_s: float, design_s: float) -> dict:
+    """What ``simulate --control both`` cannot go below with its method on this machine: the
+    stage solves of every Radau step its cases computed (``metrics``: case -> the study's
+    metrics, whose ``steps_per_cycle_ladder`` lists the steps per cycle of each step size the
+    case ran; one cycle of maps each), at `solve_s` per step (:func:`stage_solve_time`), plus
+    the controller design `design_s`."""
+    steps = {name: int(sum(m["steps_per_cycle_ladder"])) for name, m in metrics.items()}
+    solves = solve_s * sum(steps.values())
+    return {"radau_steps": steps, "stage_solve_s_per_step": solve_s, "stage_solves_s": solves,
+            "controller_design_s": design_s, "floor_s": solves + design_s}
+
+
 def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, exudyn_steps=2000,
           exudyn_repeats=3) -> dict:
     """The timings (seconds) as a dict."""
@@ -166,11 +210,13 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
     def study():
         res["st"] = run_study(cfg, "both")
     t = median_times(study, max(1, repeats // 2))
+    metrics = {name: c.metrics for name, c in res["st"].cases.items()}
     out["simulate_control_both"] = {
-        **t, **{name: {"steps_per_cycle": c.metrics["steps_per_cycle"],
-                       "time_error_estimate": c.metrics["time_error_estimate"]}
-                for name, c in res["st"].cases.items()}}
+        **t, **{name: {k: m[k] for k in ("steps_per_cycle", "steps_per_cycle_ladder", "time_error_estimate")}
+                for name, m in metrics.items()}}
     out["controller_design_S360"] = controller_design(cfg, repeats)
+    solve = stage_solve_time(cfg, metrics["controlled"]["steps_per_cycle"], repeats)
+    out["simulate_control_both"]["floor"] = simulate_floor(metrics, solve, out["controller_design_S360"]["cpu_s"])
     out["load_average_end"] = os.getloadavg()[0]
     return out
 
@@ -179,6 +225,16 @@ def bench(cfg, repeats=5, meshes=("2", "4", "8", "16", "32"), exudyn_cycles=12, 
 #: whose wall time is shown but not judged against the target.
 MAKE_RUN_LABEL = {False: "make run (the cross-check), wall s",
                   True: "cross-check --quick (not the full make run: not judged), wall s"}
+
+
+def floor_note(res: dict) -> str:
+    """The floor of ``simulate --control both`` on the bench's machine
+    (:func:`simulate_floor`) as a remark, or "" if the result has none."""
+    f = res["simulate_control_both"].get("floor")
+    if f is None:
+        return ""
+    return (f" (its floor on this machine: {sum(f['radau_steps'].values())} Radau stage solves "
+            f"{f['stage_solves_s']:.2f} s + controller design {f['controller_design_s']:.2f} s = {f['floor_s']:.2f} s)")
 
 
 def target_rows(res: dict, make_run_s: float | None = None, quick: bool = False) -> list:
@@ -194,7 +250,7 @@ def target_rows(res: dict, make_run_s: float | None = None, quick: bool = False)
     what = {"speedup_vs_exudyn": f"Exudyn's run to steady state / native steady cycle (mesh 4, "
                                  f"{st['steps']} Radau steps, error {st['error']:.1e} <= {st['tolerance']:g}), CPU",
             "fitted_exponent": "cost ~ DOF^p of the steady state, 2-32 elements per link (CPU)",
-            "simulate_control_both_s": "simulate --control both without figures, CPU s",
+            "simulate_control_both_s": "simulate --control both without figures, CPU s" + floor_note(res),
             "controller_design_s": "controller design at S = 360, CPU s",
             "make_run_s": MAKE_RUN_LABEL[quick]}
     rows = []

@@ -83,3 +83,58 @@ def test_the_design_benchmark_times_the_simulations_own_design(paper_cfg, monkey
     assert len(seen) == 2 and prop.controller is not None
     for k in ("crank_angle", "M", "C", "K", "D_a"):
         np.testing.assert_array_equal(getattr(seen[0], k), getattr(seen[1], k))
+
+
+def test_the_floor_is_the_stage_solves_of_the_steps_the_study_computed(paper_cfg, monkeypatch):
+    """The floor of ``simulate --control both`` that ``flexlink bench`` reports counts the Radau
+    steps from the study's own record (``steps_per_cycle_ladder``: every step size each case ran,
+    one cycle of stage systems each): that count is every stage system the study solved
+    (counted here at the solver), while the finest step sizes alone (``steps_per_cycle``, what
+    the bench showed before) miss the coarser ones. The floor moves with the counts, and it
+    is below the measured cost of the study it bounds (the study does much more than solve)."""
+    import time
+
+    import native_model.stage_systems as stage_systems
+    import native_model.subinterval_maps as subinterval_maps
+    from crosscheck.commands.bench import controller_design, simulate_floor, stage_solve_time
+    from native_model.study import run_study
+
+    solved = []
+    for module in (stage_systems, subinterval_maps):
+        real = module.solve_stage_systems
+
+        def counting(Jt, Rt, real=real):
+            solved.append(Jt.shape[0])
+            return real(Jt, Rt)
+        monkeypatch.setattr(module, "solve_stage_systems", counting)
+    c0 = time.process_time()
+    st = run_study(paper_cfg, "both")
+    study_cpu = time.process_time() - c0
+    metrics = {name: c.metrics for name, c in st.cases.items()}
+    assert sum(sum(m["steps_per_cycle_ladder"]) for m in metrics.values()) == sum(solved)
+    assert sum(m["steps_per_cycle"] for m in metrics.values()) < sum(solved)
+    monkeypatch.undo()
+    solve = stage_solve_time(paper_cfg, metrics["controlled"]["steps_per_cycle"], 3)
+    design = controller_design(paper_cfg, 1)["cpu_s"]
+    floor = simulate_floor(metrics, solve, design)
+    assert floor["radau_steps"] == {name: sum(m["steps_per_cycle_ladder"]) for name, m in metrics.items()}
+    assert floor["stage_solves_s"] == pytest.approx(solve * sum(solved), rel=1e-12)
+    assert floor["floor_s"] == pytest.approx(floor["stage_solves_s"] + design, rel=1e-12)
+    fewer = {**metrics, "controlled": {**metrics["controlled"],
+                                       "steps_per_cycle_ladder": metrics["controlled"]["steps_per_cycle_ladder"][1:]}}
+    dropped = metrics["controlled"]["steps_per_cycle_ladder"][0]
+    assert simulate_floor(fewer, solve, design)["floor_s"] == pytest.approx(floor["floor_s"] - solve * dropped,
+                                                                           rel=1e-12)
+    assert 0 < floor["stage_solves_s"] < floor["floor_s"] < study_cpu
+
+
+def test_the_floor_is_shown_beside_the_target_and_not_judged():
+    """The floor is a remark on the ``simulate --control both`` row; the row is still judged by
+    the study's own time against 0.5 s (a floor above the goal does not change that)."""
+    res = _result(31.0, 1.0)
+    plain = target_rows(res)[2]
+    res["simulate_control_both"]["floor"] = {"radau_steps": {"uncontrolled": 630, "controlled": 3240},
+                                             "stage_solves_s": 0.5, "controller_design_s": 0.13, "floor_s": 0.63}
+    row = target_rows(res)[2]
+    assert "floor" not in plain[0] and "3870 Radau stage solves 0.50 s" in row[0] and "= 0.63 s" in row[0]
+    assert row[1:] == plain[1:] == [0.4, "<= 0.5", True]
