@@ -71,7 +71,8 @@ def native_running(cfg: Config, mesh, angles, count: int, subintervals: int) -> 
         model = with_strains(_base(model), dynamic_steady_state(model, Propagation.of(cfg, subintervals)).strains)
     else:
         model = with_setting(model)
-    s = assemble(model, np.asarray(angles, float), cfg.operation.crank_speed)
+    s = assemble(model, np.asarray(angles, float), cfg.operation.crank_speed, cfg.model.damping,
+                 cfg.model.damping_ratio)
     return np.array([underdamped_eigenvalues(s.M[i], s.C[i], s.K[i], count) for i in range(len(angles))])
 
 

@@ -410,24 +410,24 @@ def build_structure(mesh: Mesh, constants, actuator_of, sensor_of, n_actuators: 
 DAMPING_MODELS = ("none", "modal", "stiffness")
 
 
-def assemble(model: LinkageModel, crank_angle, omega: float, damping: str | None = None,
+def assemble(model: LinkageModel, crank_angle, omega: float, damping: str,
              ratio: float | None = None) -> System:
     """Assemble eq. (19) at crank angles (rad) for constant crank speed `omega` (rad/s).
 
-    Evaluates the model's :class:`Structure` (a few sparse multiply-adds per angle).
+    Evaluates the model's :class:`Structure` (a few sparse multiply-adds per angle). The speed,
+    the damping model and its ratio are settings of the call, never the model's.
 
     Parameters
     ----------
-    damping : {"none", "modal", "stiffness"} or None
-        Physical damping model; None takes ``cfg.model.damping``.
+    damping : {"none", "modal", "stiffness"}
+        Physical damping model.
     ratio : float or None
-        Damping ratio; None takes ``cfg.model.damping_ratio``.
+        Its damping ratio (needed unless `damping` is ``"none"``).
     """
-    cfg = model.cfg
-    damping = cfg.model.damping if damping is None else damping
-    ratio = cfg.model.damping_ratio if ratio is None else ratio
     if damping not in DAMPING_MODELS:
         raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
+    if ratio is None and damping != "none":
+        raise InputError(f"the {damping} damping model needs its damping ratio", "ratio")
     st = model.structure
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
     mo = st.motion(model.fourbar, crank_angle, omega)

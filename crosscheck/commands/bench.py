@@ -153,7 +153,8 @@ def controller_design(cfg, repeats: int) -> dict:
 
     model = build_model(cfg)
     mid = subinterval_midpoints(DESIGN_SUBINTERVALS)
-    return median_times(lambda: design_at(assemble(model, mid, cfg.operation.crank_speed), cfg.control), repeats)
+    return median_times(lambda: design_at(assemble(model, mid, cfg.operation.crank_speed, cfg.model.damping,
+                                                              cfg.model.damping_ratio), cfg.control), repeats)
 
 
 #: Stage systems of the controlled case timed for the floor of ``simulate --control both`` (one batch).

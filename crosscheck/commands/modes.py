@@ -58,7 +58,8 @@ def modes_report(cfg, angles_deg, frozen: bool, mesh, count: int, solver: str = 
         freqs = [r.frequencies_hz for r in res]
         zetas = [np.zeros(count) for _ in res]
     else:
-        cm = complex_modes(assemble(model, t, cfg.operation.crank_speed), track=False)
+        cm = complex_modes(assemble(model, t, cfg.operation.crank_speed, cfg.model.damping, cfg.model.damping_ratio),
+                           track=False)
         if np.any(cm.n_pairs < count):
             raise InputError(f"only {cm.n_pairs.min()} underdamped modes at some angle", "count")
         freqs = cm.frequencies_hz[:, 0:2 * count:2]

@@ -191,7 +191,7 @@ def test_free_linkage_has_five_zero_frequency_modes_which_modal_damping_leaves_u
     free = build_model(paper_cfg, build_mesh(paper_cfg, "paper", supports=False))
     w = frozen_frequencies_rad(free, [0.3])[0]
     assert np.all(w[:5] < 1e-2) and w[5] > 500.0
-    C = assemble(free, [0.3], 0.0, damping="modal").C[0]
+    C = assemble(free, [0.3], 0.0, damping="modal", ratio=paper_cfg.model.damping_ratio).C[0]
     v = np.array([1.0 if n.endswith(".X") else 0.0 for n in free.mesh.dof_names])   # shift along X
     assert np.all(np.isfinite(C))
     assert np.abs(C @ v).max() <= 1e-6 * np.abs(C).max() * np.abs(v).max()

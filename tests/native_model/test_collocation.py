@@ -157,7 +157,8 @@ def test_zero_speed_limit_is_quasi_static(stiff_cfg):
         cfg = with_overrides(stiff_cfg, operation={"crank_speed_rpm": 398.0 / f})
         model = build_model(cfg)
         q = steady_state(precompute(model, Propagation.of(model.cfg, 90))).response.q[:360]
-        s = assemble(model, np.arange(360) * 2 * np.pi / 360, cfg.operation.crank_speed)
+        s = assemble(model, np.arange(360) * 2 * np.pi / 360, cfg.operation.crank_speed,
+                     cfg.model.damping, cfg.model.damping_ratio)
         qs = np.linalg.solve(s.K, s.P[..., None])[..., 0]
         d.append(np.max(np.abs(q - qs)) / np.max(np.abs(qs)))
     assert d[1] < 0.6 * d[0] and d[2] < 0.6 * d[1] and d[2] < 4e-4, d
@@ -195,7 +196,8 @@ def test_one_model_serves_every_speed_and_damping(stiff_cfg, monkeypatch):
 def _paper_stage_system(model, n_steps, w):
     """Stage matrices of `n_steps` Radau steps of one cycle at crank speed `w`, and the step."""
     h = 2 * np.pi / w / n_steps
-    st = assemble(model, (w * h * (np.arange(n_steps)[:, None] + RADAU_C[None, :])).ravel(), w)
+    st = assemble(model, (w * h * (np.arange(n_steps)[:, None] + RADAU_C[None, :])).ravel(), w,
+                  model.cfg.model.damping, model.cfg.model.damping_ratio)
     N = model.n_dof
     shp = (n_steps, 3)
     return ([getattr(st, a).reshape(shp + (N, N)) for a in ("M", "C", "K")]

@@ -45,7 +45,8 @@ def _solve_tol(Pi_c):
 @pytest.fixture(scope="module")
 def paper_modes(paper_cfg):
     model = build_model(paper_cfg)
-    sys_ = assemble(model, np.radians([40.0, 220.0]), paper_cfg.operation.crank_speed)
+    sys_ = assemble(model, np.radians([40.0, 220.0]), paper_cfg.operation.crank_speed,
+                    paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     return complex_modes(sys_, track=False)
 
 
@@ -168,7 +169,8 @@ def test_design_at_retains_the_configured_number_of_modes_by_default(paper_cfg):
     as configured, at every midpoint."""
     from native_model.control import design_at, subinterval_midpoints
     model = build_model(paper_cfg)
-    sys_ = assemble(model, subinterval_midpoints(6), paper_cfg.operation.crank_speed)
+    sys_ = assemble(model, subinterval_midpoints(6), paper_cfg.operation.crank_speed,
+                    paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     nr = paper_cfg.control.retained_modes
     cm, ctrl = design_at(sys_, paper_cfg.control)
     cm_n, ctrl_n = design_at(sys_, paper_cfg.control, nr)

@@ -91,7 +91,7 @@ def test_modal_maps_are_the_full_paper_maps_on_the_retained_modes(modal, full):
 
 def _assert_first_order_of_mid_angles(model, plant, omega, S):
     mid = (np.arange(S) + 0.5) * 2 * np.pi / S
-    sys_ = assemble(model, mid, omega)
+    sys_ = assemble(model, mid, omega, model.cfg.model.damping, model.cfg.model.damping_ratio)
     N = model.n_dof
     Ssys, G = plant.Ssys, plant.Ainv_D
     top = np.concatenate([sys_.M @ Ssys[:, :N], sys_.M @ G[:, :N]], axis=2)

@@ -173,3 +173,21 @@ def test_a_model_of_another_model_configuration_or_mesh_is_refused(paper_cfg, mo
     forced = run_study(longer, "off", cycles=1, subintervals=40, model=model).cases["uncontrolled"]
     own = run_study(longer, "off", cycles=1, subintervals=40).cases["uncontrolled"]
     assert np.abs(forced.steady_coupler_mid - own.steady_coupler_mid).max() > 1e-3 * np.abs(own.steady_coupler_mid).max()
+
+
+def test_assembly_takes_its_damping_from_the_call_not_the_model(paper_cfg):
+    """``assemble`` of models built with damping ratios 0.02 and 0.05 (modal) at the ratio
+    of the call gives the same ``C`` bitwise, which differs from ``C`` at the other ratio; a
+    damping model without its ratio is refused, naming ``ratio``."""
+    from native_model.assembly import assemble
+
+    other = with_overrides(paper_cfg, model={"damping_ratio": 0.05})
+    a, b = build_model(paper_cfg), build_model(other)
+    ang, w = np.array([0.4, 2.0]), paper_cfg.operation.crank_speed
+    Ca = assemble(a, ang, w, "modal", 0.05).C
+    assert np.array_equal(Ca, assemble(b, ang, w, "modal", 0.05).C)
+    assert np.abs(Ca - assemble(b, ang, w, "modal", 0.02).C).max() > 0.1 * np.abs(Ca).max()
+    for damping in ("modal", "stiffness"):
+        with pytest.raises(InputError) as exc:
+            assemble(a, ang, w, damping)
+        assert exc.value.parameter == "ratio"

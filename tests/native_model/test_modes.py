@@ -14,7 +14,7 @@ ANG = np.radians([0.0, 97.0, 211.0])
 @pytest.fixture(scope="module")
 def running(paper_cfg):
     model = build_model(paper_cfg)
-    sys_ = assemble(model, ANG, paper_cfg.operation.crank_speed)
+    sys_ = assemble(model, ANG, paper_cfg.operation.crank_speed, paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     return model, sys_, complex_modes(sys_, track=False)
 
 
@@ -134,7 +134,8 @@ def test_tracking_keeps_modes_continuous_over_the_cycle(paper_cfg):
     MAC > 0.9 from one angle to the next (a swap would give MAC ~ 0)."""
     model = build_model(paper_cfg)
     angles = np.radians(np.arange(361.0))
-    cm = complex_modes(assemble(model, angles, paper_cfg.operation.crank_speed))
+    cm = complex_modes(assemble(model, angles, paper_cfg.operation.crank_speed,
+                                paper_cfg.model.damping, paper_cfg.model.damping_ratio))
     N = model.n_dof
     for k in range(1, len(angles)):
         m = mac(cm.X[k - 1, N:, 0:10:2], cm.X[k, N:, 0:10:2])
@@ -147,7 +148,7 @@ def stiffness_damped_S60(paper_cfg):
     from native_model.parameters import with_overrides
     cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
     mid = (np.arange(60) + 0.5) * 2 * np.pi / 60
-    return assemble(build_model(cfg), mid, cfg.operation.crank_speed)
+    return assemble(build_model(cfg), mid, cfg.operation.crank_speed, cfg.model.damping, cfg.model.damping_ratio)
 
 
 def test_tracking_under_stiffness_damping_at_coarse_spacing(stiffness_damped_S60):
@@ -198,7 +199,8 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
     from native_model.parameters import with_overrides
     cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
     model = build_model(cfg)
-    cm = complex_modes(assemble(model, [0.3], cfg.operation.crank_speed), track=False)
+    cm = complex_modes(assemble(model, [0.3], cfg.operation.crank_speed,
+                                cfg.model.damping, cfg.model.damping_ratio), track=False)
     npr = int(cm.n_pairs[0])
     assert 0 < npr < model.n_dof
     lam = cm.lam[0]
@@ -206,7 +208,7 @@ def test_overdamped_modes_are_stored_after_the_pairs(paper_cfg):
     assert np.all(lam[2 * npr:].imag == 0) and np.all(lam[2 * npr:].real < 0)
     assert _biorthogonality_error(cm, 0) <= BIORTH_TOL
     # the beta rule: mode 1 of the frozen linkage at crank angle 0 has exactly the ratio
-    cm0 = complex_modes(assemble(model, [0.0], 0.0), track=False)
+    cm0 = complex_modes(assemble(model, [0.0], 0.0, cfg.model.damping, cfg.model.damping_ratio), track=False)
     assert cm0.damping_ratios[0, 0] == pytest.approx(cfg.model.damping_ratio, rel=1e-9)
 
 
@@ -286,7 +288,7 @@ R = 5          # retained pairs of the paper's example
 def paper_system(paper_cfg):
     model = build_model(paper_cfg)
     mid = (np.arange(S_CONT) + 0.5) * 2 * np.pi / S_CONT
-    sys_ = assemble(model, mid, paper_cfg.operation.crank_speed)
+    sys_ = assemble(model, mid, paper_cfg.operation.crank_speed, paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     return sys_, complex_modes(sys_)
 
 

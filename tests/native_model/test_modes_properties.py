@@ -28,7 +28,8 @@ def test_first_order_system_reproduces_the_second_order_equation(paper_model, pa
     ``M q'' + C q' + K q = P - D_a v`` (eq. 19), its displacement part is q'. Random state and
     voltages at the paper speed; the residual is relative to the largest force term
     (measured 4e-16 and 9e-16: one solve with M), tol 1e-13."""
-    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     S, f, G = state_space(s)
     N, na = s.M.shape[1], s.D_a.shape[2]
     rng = np.random.default_rng(1)
@@ -89,7 +90,8 @@ def test_complex_mode_shapes_are_normalised_as_documented(paper_model, paper_cfg
     imaginary part 5e-17 (tol 1e-14), velocity part lambda phi to 1.2e-14 of max |lambda| (tol
     1e-12), a_r = 1 to 2.9e-14 (tol 1e-12), b_r = -lambda_r to 4.4e-12 relative (the
     eigenvectors' backward error; tol 5e-11)."""
-    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     cm = complex_modes(s, track=track)
     np.testing.assert_array_equal(cm.crank_angle, ANG)
     _check_normalised(cm, paper_model.n_dof)
@@ -101,7 +103,8 @@ def test_overdamped_mode_shapes_are_normalised_as_documented(paper_cfg):
     from native_model.parameters import with_overrides
     cfg = with_overrides(paper_cfg, model={"damping": "stiffness"})
     model = build_model(cfg)
-    cm = complex_modes(assemble(model, [0.3], cfg.operation.crank_speed), track=False)
+    cm = complex_modes(assemble(model, [0.3], cfg.operation.crank_speed,
+                                cfg.model.damping, cfg.model.damping_ratio), track=False)
     npr = int(cm.n_pairs[0])
     assert npr < model.n_dof
     assert np.all(cm.X[0, :, 2 * npr:].imag == 0)
@@ -109,7 +112,8 @@ def test_overdamped_mode_shapes_are_normalised_as_documented(paper_cfg):
 
 
 def test_continued_mode_shapes_are_normalised_as_documented(paper_model, paper_cfg):
-    s = assemble(paper_model, np.radians(np.arange(0.0, 40.0, 1.0)), paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, np.radians(np.arange(0.0, 40.0, 1.0)), paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     cm, rep = continued_modes(s, 3, anchor_every=15)
     assert not rep.dense
     np.testing.assert_array_equal(cm.crank_angle, s.crank_angle)
@@ -182,7 +186,8 @@ def test_first_order_matrices_are_eq_20(paper_model, paper_cfg):
     the pencil (lambda A + B) {lambda phi, phi} = 0 is then exactly the quadratic eigenproblem
     (lambda^2 M + lambda C + K) phi = 0, checked on the state-space eigenpairs of the first
     five modes (relative residual measured 1.9e-12 .. 1.6e-11, tol 1e-10)."""
-    s = assemble(paper_model, ANG[:1], paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, ANG[:1], paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     A, B, Q, D, S = first_order(s)
     N = s.M.shape[1]
     cm = complex_modes(s, track=False)
@@ -301,7 +306,8 @@ def test_rayleigh_quotient_iteration_converges_at_least_quadratically(paper_mode
     cubic), and the eigenvalues end at the dense ones to the dense solver's accuracy (measured
     4e-12 relative, tol 1e-10)."""
     from native_model.modes import rayleigh_quotient_iteration
-    s = assemble(paper_model, np.radians([40.0]), paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, np.radians([40.0]), paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     N, r = paper_model.n_dof, 5
     cm = complex_modes(s, track=False)
     lam = cm.lam[:, 0:2 * r:2]
@@ -357,7 +363,8 @@ def test_modal_sensor_matrix_is_the_output_operator_on_each_mode(paper_model, pa
     i.e. the model's sensor output operator (``model.outputs.sensor_voltages``, D_s q) on
     the mode's displacement part (measured 1.1e-16 of the largest entry, round-off; tol 1e-13).
     The modes are complex and not symmetric in any sense the product could hide."""
-    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed)
+    s = assemble(paper_model, ANG, paper_cfg.operation.crank_speed,
+                 paper_cfg.model.damping, paper_cfg.model.damping_ratio)
     cm = complex_modes(s)
     N = paper_model.n_dof
     want = np.einsum("nsj,njr->nsr", paper_model.outputs.sensor_voltages.at(ANG), cm.X[:, N:, :])

@@ -111,9 +111,9 @@ def test_sensor_operator_is_the_assembled_sensor_matrix(model, paper_cfg):
     Ds = op.at(ANGLES)
     w = paper_cfg.operation.crank_speed
     for speed, damping in ((w, "modal"), (3.0 * w, "stiffness"), (0.0, "none")):
-        assert np.array_equal(Ds, assemble(model, ANGLES, speed, damping=damping).D_s)
+        assert np.array_equal(Ds, assemble(model, ANGLES, speed, damping, paper_cfg.model.damping_ratio).D_s)
     q = np.random.default_rng(8).normal(size=(len(ANGLES), model.n_dof))
-    v = np.einsum("nij,nj->ni", assemble(model, ANGLES, w, damping="modal").D_s, q)
+    v = np.einsum("nij,nj->ni", assemble(model, ANGLES, w, damping="modal", ratio=paper_cfg.model.damping_ratio).D_s, q)
     assert np.array_equal(np.einsum("nij,nj->ni", Ds, q), v)
     shifted = np.einsum("nij,nj->ni", np.roll(Ds, 1, axis=1), q)
     assert np.abs(shifted - v).max() > 0.1 * np.abs(v).max()

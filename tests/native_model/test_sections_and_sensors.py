@@ -192,7 +192,8 @@ def test_each_coupling_is_local_to_its_own_patches(paper_cfg, kind):
     cut = build_model(cut_cfg)
     assert cut.n_dof == full.n_dof
     angles, w = np.radians([0.0, 97.0, 211.0]), paper_cfg.operation.crank_speed
-    a, b = assemble(full, angles, w), assemble(cut, angles, w)
+    damping = (paper_cfg.model.damping, paper_cfg.model.damping_ratio)
+    a, b = assemble(full, angles, w, *damping), assemble(cut, angles, w, *damping)
     kept, removed = ("D_a", "D_s") if kind == "sensor" else ("D_s", "D_a")
     # the same element vectors rotated and summed: measured identical; 1e-13 allows reordering
     np.testing.assert_allclose(getattr(b, kept), getattr(a, kept), rtol=0,

@@ -144,7 +144,8 @@ def test_gains_are_invariant_to_eigenvector_phase(model, paper_cfg):
     """Conjugate-transpose least squares: re-phasing each eigenvector pair (chi -> e^{i a} chi,
     chi' -> e^{-i a} chi') leaves the physical gain F W_c and v2 unchanged (ERRATA sec. 4)."""
     from native_model.assembly import assemble
-    cm = complex_modes(assemble(model, [1.1], paper_cfg.operation.crank_speed), track=False)
+    cm = complex_modes(assemble(model, [1.1], paper_cfg.operation.crank_speed,
+                                paper_cfg.model.damping, paper_cfg.model.damping_ratio), track=False)
     c = paper_cfg.control
     base = design(cm, c.controlled_modes, c.target_damping_ratio, c.reference_fraction)
     ph = np.exp(1j * np.random.default_rng(5).uniform(0, 2 * np.pi, cm.lam.shape[1] // 2))
