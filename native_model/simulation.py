@@ -82,6 +82,8 @@ class _Cycle:
 
     #: Whether the propagation includes a control law (the closed-loop types).
     controlled = False
+    #: Whether the propagated state is the physical ``x = {q', q}`` (not modal coordinates).
+    physical = True
 
     @property
     def samples_per_cycle(self) -> int:
@@ -128,6 +130,11 @@ class _ClosedLoop(_Cycle):
     def open_loop(self):
         """The plant, without the control law."""
         return self.plant
+
+    @property
+    def physical(self) -> bool:
+        """As the plant's."""
+        return self.plant.physical
 
     @property
     def subintervals(self) -> int:
@@ -185,9 +192,8 @@ class _ClosedLoop(_Cycle):
         of the control subinterval when that saturated (decided there, so the saturating law
         does not change with the step)."""
         v = (self.Fy[k] @ y).real + self.v2[k]
-        if k % self.steps_per_subinterval == 0:
-            hold["v"] = (np.clip(v, -limit, limit)
-                         if limit is not None and np.max(np.abs(v)) > limit else None)
+        if k % self.steps_per_subinterval == 0:    # (array methods: a step costs microseconds)
+            hold["v"] = v.clip(-limit, limit) if limit is not None and abs(v).max() > limit else None
         return (hold["v"], True) if hold["v"] is not None else (v, False)
 
 
@@ -395,6 +401,8 @@ class ModalOpenLoop(_Maps):
     sample_weights: None = None
     #: The periodic state from the dense monodromy matrix (as the paper does).
     dense_periodic = True
+    #: The retained modal coordinates are propagated.
+    physical = False
 
     def initial_state(self, x0):
         """The modal coordinates at angle 0 of the physical state `x0` (left eigenvectors)."""
@@ -862,7 +870,7 @@ def march(prop: Propagator, cycles: int, limit: float | None = None,
     qs, dqs = np.empty((total + 1, N)), np.empty((total + 1, N))
     vs = np.zeros((total + 1, na))
     sat = np.zeros(total + 1, bool)
-    controlled = prop.controlled
+    controlled, physical = prop.controlled, prop.physical
     if dense:  # each step's start, two inner stages and end (the nodes of its dense output)
         nodes = np.empty((S, 4, prop.n_states), dtype=y.dtype)
         held_k, v_k = np.zeros(S, bool), np.zeros((S, na))
@@ -878,11 +886,14 @@ def march(prop: Propagator, cycles: int, limit: float | None = None,
                 nodes[k, 0], nodes[k, 1:3], nodes[k, 3] = y, st, y_new
                 held_k[k], v_k[k] = held, v
             else:
-                qs[i] = (prop.open_loop.out_q[k] @ y).real
-                dqs[i] = (prop.open_loop.out_dq[k] @ y).real
+                if physical:
+                    qs[i], dqs[i] = y[N:], y[:N]
+                else:
+                    qs[i] = (prop.open_loop.out_q[k] @ y).real
+                    dqs[i] = (prop.open_loop.out_dq[k] @ y).real
                 vs[i], sat[i] = v, held
             y = y_new
-            if not np.all(np.isfinite(y)):
+            if not np.isfinite(y).all():
                 raise NumericalError(f"state became non-finite at step {i}")
         if dense:  # the cycle's samples at once
             j, ks = slice(c * per, (c + 1) * per), prop.sample_step
@@ -895,7 +906,7 @@ def march(prop: Propagator, cycles: int, limit: float | None = None,
         if progress is not None:
             progress.update(1)
     y = prop.leaving(y)
-    if factored:
+    if physical:
         qs[total], dqs[total] = y[N:], y[:N]
     else:
         qs[total] = (prop.open_loop.out_q[S] @ y).real
