@@ -46,7 +46,8 @@ RADAU_A = np.array([
 ])
 #: Classical order of the scheme (the fitted order is asserted in the tests).
 RADAU_ORDER = 5
-_A2 = RADAU_A @ RADAU_A
+#: ``(A^2)_ij``: the stage displacements' weights on the stage accelerations (``h^2`` times).
+RADAU_A2 = RADAU_A @ RADAU_A
 _NODES = np.array([0.0, RADAU_C[0], RADAU_C[1], 1.0])
 
 
@@ -129,7 +130,7 @@ def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
     na = B.shape[-1]
     n3 = 3 * N
     ncol = 2 * N + 1 + 3 * na
-    W = np.stack([np.eye(3), h * RADAU_A, h * h * _A2], axis=-1)   # J_ij = sum_t W_ijt {M, C, K}_i
+    W = np.stack([np.eye(3), h * RADAU_A, h * h * RADAU_A2], axis=-1)   # J_ij = sum_t W_ijt {M, C, K}_i
     Jt = np.ascontiguousarray((W @ np.stack([M, C, K], axis=2).reshape(S, 3, 3, N * N))
                               .reshape(S, 3, 3, N, N).transpose(0, 2, 4, 1, 3))   # Jt[s, j, b, i, a]
     Rt = np.zeros((S, ncol, 3, N))                     # Rt[s, col, i, a] = R[s, (i, a), col]
@@ -145,16 +146,25 @@ def _stage_maps(M, C, K, F, B, h: float, out: np.ndarray) -> None:
 def stage_state_maps(Xt: np.ndarray, h: float, out: np.ndarray) -> None:
     """The stage states' maps ``out`` (S, 3, 2N, ncol) from the solved stage systems ``Xt``
     (S, ncol, 3N: the stage accelerations' maps, transposed, as :func:`solve_stage_systems`
-    leaves them): ``P_i = p + h sum_j A_ij a_j``, ``Q_i = q + h c_i p + h^2 sum_j (A^2)_ij a_j``."""
+    leaves them), :func:`stage_states_transposed` of all three stages."""
+    out[:] = stage_states_transposed(Xt, h, [0, 1, 2]).transpose(0, 2, 3, 1)
+
+
+def stage_states_transposed(Xt: np.ndarray, h: float, stages) -> np.ndarray:
+    """The maps of the states ``{P_i, Q_i}`` at the stages i of `stages` (k of them),
+    transposed: (S, ncol, k, 2N) with ``{P_i, Q_i}^T = {x, 1, u}^T out[:, :, i]``, from the
+    solved stage systems ``Xt`` (S, ncol, 3N): ``P_i = p + h sum_j A_ij a_j``,
+    ``Q_i = q + h c_i p + h^2 sum_j (A^2)_ij a_j``."""
     S, ncol, n3 = Xt.shape
     N = n3 // 3
-    X5 = Xt.reshape(S, ncol, 3, N)
-    out[:, :, :N] = (h * RADAU_A @ X5).transpose(0, 2, 3, 1)
-    out[:, :, N:] = (h * h * _A2 @ X5).transpose(0, 2, 3, 1)
+    st = np.asarray(stages)
+    W = np.stack([h * RADAU_A[st], h * h * RADAU_A2[st]], axis=1).reshape(2 * st.size, 3)   # rows (i, P/Q)
+    Y = (W @ Xt.reshape(S, ncol, 3, N)).reshape(S, ncol, st.size, 2 * N)
     i = np.arange(N)
-    out[:, :, i, i] += 1.0
-    out[:, :, N + i, N + i] += 1.0
-    out[:, :, N + i, i] += h * RADAU_C[None, :, None]
+    Y[:, i, :, i] += 1.0
+    Y[:, N + i, :, N + i] += 1.0
+    Y[:, i, :, N + i] += h * RADAU_C[st]
+    return Y
 
 
 def solve_stage_systems(Jt: np.ndarray, Rt: np.ndarray) -> None:
@@ -247,7 +257,7 @@ def stage_blocks(M, C, K, h: float) -> tuple:
     ``M_i, C_i, K_i`` (S, 3, k: coefficients on a lincomb's terms or pattern values alike, the
     relation is linear): ``J_ij = delta_ij M_i + h A_ij C_i + h^2 (A^2)_ij K_i`` (S, 3, 3, k) and
     the negated state blocks ``-L_i0 = -(C_i + h c_i K_i)``, ``-L_i1 = -K_i`` (S, 3, 2, k)."""
-    J = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * _A2)[None, :, :, None] * K[:, :, None]
+    J = (h * RADAU_A)[None, :, :, None] * C[:, :, None] + (h * h * RADAU_A2)[None, :, :, None] * K[:, :, None]
     J[:, np.arange(3), np.arange(3)] += M
     L = np.empty(C.shape[:2] + (2,) + C.shape[2:])
     np.negative(C + h * RADAU_C[None, :, None] * K, out=L[:, :, 0])
@@ -395,7 +405,7 @@ class FactoredSteps:
             E[:, i, :, :N] = Fp + self.h * RADAU_C[i] * Fq
             E[:, i, :, N:] = Fq
             for j in range(3):
-                G[:, i, :, j, :] = self.h * RADAU_A[i, j] * Fp + self.h * self.h * _A2[i, j] * Fq
+                G[:, i, :, j, :] = self.h * RADAU_A[i, j] * Fp + self.h * self.h * RADAU_A2[i, j] * Fq
         U = U.reshape(S, n, 3 * na)[:, self.order]                          # rows in the banded order
         G = G.reshape(S, 3 * na, n)[:, :, self.order]                       # acting on banded a
         Z = np.empty_like(U)
@@ -481,7 +491,7 @@ def _stage_map(N: int, h: float, new: np.ndarray) -> tuple:
             a = 2 * N + new[j * N + d]
             r += [P, Q]
             c += [a, a]
-            v += [np.full(N, h * RADAU_A[i, j]), np.full(N, h * h * _A2[i, j])]
+            v += [np.full(N, h * RADAU_A[i, j]), np.full(N, h * h * RADAU_A2[i, j])]
     m = scipy.sparse.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(6 * N, 5 * N))
     m.sort_indices()
     return m.indptr.astype(np.int32), m.indices.astype(np.int32), m.data

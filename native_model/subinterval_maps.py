@@ -30,10 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from native_model.assembly import LinkageModel
-from native_model.collocation import RADAU_A, RADAU_C, solve_stage_systems
+from native_model.collocation import RADAU_A, RADAU_A2, RADAU_C, solve_stage_systems, stage_states_transposed
 from native_model.stage_systems import stage_system_columns, stage_systems
-
-_A2 = RADAU_A @ RADAU_A
 
 #: Radau steps per batch of stage systems (bounds the memory of the steps' systems and maps,
 #: which stay in cache).
@@ -108,7 +106,7 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
         Jt, Rt = stage_systems(model, omega * h * (steps[:, None] + RADAU_C[None, :]), omega, h,
                                damping, ratio, work)
         solve_stage_systems(Jt, Rt)
-        Y = _end_maps(Rt, h, N)
+        Y = _end_maps(Rt, h)
         j = slice(k0 * p, k1 * p)
         held = np.concatenate([Y[:, :n + 1], _held_input(Y, n, na)], axis=1)
         Z = _composed(held.reshape((-1, q) + held.shape[1:]), n)
@@ -119,19 +117,11 @@ def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
     return PieceMaps(Phi, c[..., 0], c[..., 1:], Phi_cl, g_cl, h * q, p, q)
 
 
-def _end_maps(Xt: np.ndarray, h: float, N: int) -> np.ndarray:
+def _end_maps(Xt: np.ndarray, h: float) -> np.ndarray:
     """The end-of-step state maps, transposed: ``Y`` (S, ncol, 2N) with ``x_{k+1}^T =
     {x_k, 1, u}^T Y_k`` (``u`` the stage inputs), from the solved stage systems ``Xt``
-    (S, ncol, 3N: the stage accelerations' maps, transposed). Radau IIA is stiffly accurate:
-    the end state is the last stage's, ``P_3 = p + h sum_j A_3j a_j``,
-    ``Q_3 = q + h p + h^2 sum_j (A^2)_3j a_j``."""
-    S, ncol, _ = Xt.shape
-    Y = (np.stack([h * RADAU_A[2], h * h * _A2[2]]) @ Xt.reshape(S, ncol, 3, N)).reshape(S, ncol, 2 * N)
-    i = np.arange(N)
-    Y[:, i, i] += 1.0
-    Y[:, i, N + i] += h
-    Y[:, N + i, N + i] += 1.0
-    return Y
+    (S, ncol, 3N): Radau IIA is stiffly accurate, the end state is the last stage's."""
+    return stage_states_transposed(Xt, h, [2])[:, :, 0]
 
 
 def _held_input(Y: np.ndarray, n: int, na: int) -> np.ndarray:
@@ -155,7 +145,7 @@ def _closed_end_maps(Xt, Y, Fy, v2, h: float, N: int) -> np.ndarray:
     Fp, Fq = np.swapaxes(Fy[:, :, :N], 1, 2), np.swapaxes(Fy[:, :, N:], 1, 2)      # (k, N, n_a)
     # (G^T)[(j, r), (i, a)] = h A_ij Fp[a, r] + h^2 (A^2)_ij Fq[a, r], per subinterval
     GT = (h * RADAU_A.T[None, :, None, :, None] * Fp[:, None, :, None, :]
-          + h * h * _A2.T[None, :, None, :, None] * Fq[:, None, :, None, :]).reshape(k, 3 * N, 3 * na)
+          + h * h * RADAU_A2.T[None, :, None, :, None] * Fq[:, None, :, None, :]).reshape(k, 3 * N, 3 * na)
     ident = np.zeros((k, ncol, 3, na))
     ident[:, :N] = Fp[:, :, None, :] + h * RADAU_C[None, None, :, None] * Fq[:, :, None, :]
     ident[:, N:n] = Fq[:, :, None, :]

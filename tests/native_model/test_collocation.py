@@ -79,11 +79,11 @@ def test_manufactured_check_sees_a_wrong_coefficient():
     good = col.RADAU_A.copy()
     try:
         col.RADAU_A[2, 2] += 1e-3
-        col._A2[:] = col.RADAU_A @ col.RADAU_A
+        col.RADAU_A2[:] = col.RADAU_A @ col.RADAU_A
         e = [_manufactured_errors(n)[0] for n in (20, 40)]
     finally:
         col.RADAU_A[:] = good
-        col._A2[:] = good @ good
+        col.RADAU_A2[:] = good @ good
     assert np.log2(e[0] / e[1]) < 2.0
 
 

@@ -68,7 +68,7 @@ def test_factored_step_check_sees_a_wrong_coefficient(stiff, monkeypatch):
     cfg, model = stiff
     maps = precompute(model, Propagation.of(cfg, STEPS, explicit_maps=True))
     good = precompute(model, Propagation.of(cfg, STEPS))
-    monkeypatch.setattr(col, "_A2", col._A2 * (1 + 1e-6))
+    monkeypatch.setattr(col, "RADAU_A2", col.RADAU_A2 * (1 + 1e-6))
     bad = precompute(model, Propagation.of(cfg, STEPS))
     monkeypatch.undo()
     assert _step_mismatch(bad, maps, steady_state(good).y0) > 100 * STEP_RTOL
