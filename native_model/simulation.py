@@ -794,13 +794,14 @@ def _physical_outputs(N: int, steps: int):
 
 def _radau_propagators(model, settings: Propagation, Fy, v2, cm, ctrl, Ssys, Ainv_D):
     """Full-path propagators by Radau IIA collocation, ``steps_per_subinterval`` steps per
-    subinterval (maps of several steps each where the samples allow:
-    :mod:`native_model.subinterval_maps`)."""
+    subinterval: maps of whole pieces where every sample is a piece boundary
+    (:mod:`native_model.subinterval_maps`; the open loop also at one step per piece, whose
+    samples are then its step points), else the step maps with their dense output."""
     S, m, w = settings.subintervals, settings.steps_per_subinterval, settings.crank_speed
     n_steps = S * m
     h = 2 * np.pi / w / n_steps
     N = model.n_dof
-    p = pieces_per_subinterval(S, m, int(round(360.0 / settings.resolution_deg))) if m > 1 else None
+    p = pieces_per_subinterval(S, m, int(round(360.0 / settings.resolution_deg))) if m > 1 or Fy is None else None
     if p is not None:
         pm = subinterval_maps(model, S, m, p, w, Fy, v2, damping=settings.damping, ratio=settings.damping_ratio)
         out_q, out_dq = _physical_outputs(N, S * p)
