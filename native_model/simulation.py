@@ -292,6 +292,14 @@ class _MapCycle(_Cycle):
         """The state one cycle after `y` by the explicit step maps (unsaturated loop;
         ``homogeneous``: without the load)."""
         Phis, gs = self.transitions()
+        if self.physical:                    # no re-projection at the boundaries
+            if homogeneous:
+                for P in Phis:
+                    y = P @ y
+            else:
+                for P, g in zip(Phis, gs):
+                    y = P @ y + g
+            return y
         for k in range(self.subintervals):
             if k > 0:
                 y = self.entering(k, y)
