@@ -12,6 +12,7 @@ import pytest
 from native_model import study as study_module
 from native_model.assembly import build_model, check_model_of
 from native_model.errors import InputError
+from native_model.mesh import build_mesh
 from native_model.parameters import PROPAGATION_KEYS, config_from_dict, model_defining, model_difference, with_overrides
 from native_model.study import run_study
 
@@ -173,6 +174,18 @@ def test_a_model_of_another_model_configuration_or_mesh_is_refused(paper_cfg, mo
     forced = run_study(longer, "off", cycles=1, subintervals=40, model=model).cases["uncontrolled"]
     own = run_study(longer, "off", cycles=1, subintervals=40).cases["uncontrolled"]
     assert np.abs(forced.steady_coupler_mid - own.steady_coupler_mid).max() > 1e-3 * np.abs(own.steady_coupler_mid).max()
+
+
+def test_a_mesh_object_is_the_models_only_if_it_is_the_models_own(paper_cfg):
+    """``check_model_of`` with a mesh object: the model's own mesh (and its spec) is accepted;
+    a mesh of 4 elements per link is refused, naming ``mesh`` (the check can fail)."""
+    model = build_model(paper_cfg)
+    check_model_of(model, paper_cfg, mesh=model.mesh)
+    check_model_of(model, paper_cfg, mesh="paper")
+    for other in (build_mesh(paper_cfg, 4), 4):
+        with pytest.raises(InputError) as exc:
+            check_model_of(model, paper_cfg, mesh=other)
+        assert exc.value.parameter == "mesh"
 
 
 def test_assembly_takes_its_damping_from_the_call_not_the_model(paper_cfg):
