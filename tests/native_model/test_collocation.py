@@ -326,6 +326,30 @@ def test_model_step_maps_equal_the_maps_of_the_assembled_matrices(paper_cfg, dam
     assert np.abs(got.g[1:] - want.g[:-1]).max() > 1e-2 * np.abs(want.g).max()
 
 
+def test_model_step_maps_without_a_modal_damping_series(paper_cfg, monkeypatch):
+    """Where the modal damping has no Fourier series (a linkage with rigid-body modes: it is
+    then formed by eigen-decomposition at every angle, from ``M`` and ``K_structural``), the
+    step maps from the stage systems assembled straight from the model still equal
+    :func:`radau_maps` of the assembled matrices to 1e-10 (round-off of the stiff stage
+    systems, as with the series; measured 4.8e-11): the stage systems then ask for the
+    structural stiffness too. Maps one step late fail the check."""
+    import native_model.assembly as assembly
+    import native_model.stage_systems as stage_systems
+    from native_model.stage_systems import model_step_maps
+    for module in (assembly, stage_systems):
+        monkeypatch.setattr(module, "modal_damping_series", lambda model: None)
+    model = build_model(paper_cfg)
+    w = paper_cfg.operation.crank_speed
+    n = 12
+    got = model_step_maps(model, n, w, damping="modal")
+    sysm, h = _paper_stage_system(model, n, w)
+    want = radau_maps(*sysm, h)
+    for a in ("Phi", "g", "G", "stage", "U"):
+        x, y = getattr(got, a), getattr(want, a)
+        assert np.abs(x - y).max() <= 1e-10 * np.abs(y).max(), a
+    assert np.abs(got.g[1:] - want.g[:-1]).max() > 1e-2 * np.abs(want.g).max()
+
+
 def test_stage_systems_without_a_workspace_are_those_built_in_one(paper_cfg):
     """The workspace of :func:`~native_model.stage_systems.stage_systems` is storage only: the
     stage matrices and right-hand sides built without one (fresh memory) are bitwise those
