@@ -44,21 +44,23 @@ def _direct(model, th1, omega, beta=0.0):
 @pytest.mark.parametrize("mesh", ["paper", 3])
 def test_structured_assembly_equals_direct_transform(paper_cfg, mesh):
     """Random angles and a random speed: every array agrees to round-off (1e-12 of its scale;
-    the two sum the same products in different orders)."""
+    the two sum the same products in different orders); with stiffness damping ``beta K`` in
+    the element's C (eq. 17) at beta = 3e-5 s and at exactly 1 s (no value but 0 is special)."""
     model = build_model(paper_cfg, mesh)
     rng = np.random.default_rng(7)
     th1 = rng.uniform(0, 2 * np.pi, 5)
-    omega, beta = rng.uniform(20, 60), 3e-5
+    omega = rng.uniform(20, 60)
     s = assemble(model, th1, omega, damping="none")
     ref = _direct(model, th1, omega)
     for name, got, want in zip("M C K P D_a D_s".split(), (s.M, s.C, s.K, s.P, s.D_a, s.D_s), ref):
         assert np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max()), name
     st = model.structure
-    co = st.coefficients(st.motion(model.fourbar, th1, omega), beta)
-    refb = _direct(model, th1, omega, beta)
-    for name, want in (("C", refb[1]), ("K", refb[2])):
-        got = st.matrix.dense(co[name])
-        assert np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max()), name
+    for beta in (3e-5, 1.0):
+        co = st.coefficients(st.motion(model.fourbar, th1, omega), beta)
+        refb = _direct(model, th1, omega, beta)
+        for name, want in (("C", refb[1]), ("K", refb[2])):
+            got = st.matrix.dense(co[name])
+            assert np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max()), (name, beta)
 
 
 def test_structured_assembly_check_sees_a_wrong_term(paper_cfg):
@@ -96,3 +98,37 @@ def test_extra_stiffness_term_adds_rotated_element_matrices(paper_cfg):
         for i in range(3):
             want[i][np.ix_(d, d)] += N_e[i, e] * R[i].T @ const.K @ R[i]
     assert np.allclose(K_plus - K0, want[:, :N, :N], rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_one_assembly_forms_the_rotation_factors_of_each_order_once(paper_cfg, monkeypatch):
+    """``Structure.coefficients`` shares the rotation factors at the link angles among its
+    terms (its contract, for the time steps' cost): orders 0, 1 and 2 are each formed once per
+    call (counted where :func:`~native_model.lincomb.rotation_factors` computes them, i.e.
+    not found in the shared ones); with the outputs' ``D_s`` (not ``stages_only``) order 0 once
+    more, by :meth:`~native_model.assembly.Structure.sensor_coefficients`, which forms its own.
+    The stiffness-damping terms (beta != 0) share them too. A term that forms its own factors
+    counts twice (the check can fail)."""
+    from native_model import assembly, lincomb
+
+    formed = []
+    plain = lincomb.rotation_factors
+
+    def counted(theta, order, known=None):
+        if known is None or order not in known:
+            formed.append(order)
+        return plain(theta, order, known)
+
+    monkeypatch.setattr(lincomb, "rotation_factors", counted)
+    monkeypatch.setattr(assembly, "rotation_factors", counted)
+    model = build_model(paper_cfg)
+    st = model.structure
+    mo = st.motion(model.fourbar, np.array([0.3, 1.9, 4.4]), 41.7)
+    for stages_only, want in ((True, [0, 1, 2]), (False, [0, 0, 1, 2])):
+        for beta in (0.0, 3e-5):
+            formed.clear()
+            st.coefficients(mo, beta, stages_only=stages_only)
+            assert sorted(formed) == want, (stages_only, beta)
+    formed.clear()
+    th = np.stack([mo.links[ln].angle for ln in st.links], axis=1)
+    st.blocks["M"].coefficients(np.zeros((3, st.matrix.n_terms)), np.ones_like(th), th, 0, 1)
+    assert sorted(formed) == [0, 1]
