@@ -238,6 +238,21 @@ def test_controlled_dynamic_march_saturates_at_the_limit(model):
     assert np.max(np.abs(free.voltages)) > 15.0 and not np.any(free.saturated)
 
 
+def test_controlled_dynamic_march_saturated_at_a_vanishing_limit_is_the_open_loop_march(model):
+    """Closed by the velocity feedback (20 V offset) and limited to 1e-9 V, the loop applies at
+    most 1e-9 V: its dynamic march is the open-loop dynamic march, the geometric correction of
+    every iterate included in the saturated steps (the same fixed-point iterations; measured
+    4.3e-12 of the peak, the 1e-9 V input's own response; tol 1e-8). A saturated step that
+    took the plant without its held geometric force is 0.41 of the peak off."""
+    gains = _velocity_feedback(model, S)
+    sat = gs.dynamic_march(model, Propagation.of(model.cfg, S, control=True, gains=gains), 2, limit=1e-9)
+    free = gs.dynamic_march(model, Propagation.of(model.cfg, S), 2)
+    assert np.asarray(sat.result.saturated, bool).any() and np.all(np.abs(sat.result.voltages) <= 1e-9)
+    assert sat.iterations == free.iterations
+    q, q_free = sat.result.q, free.result.q
+    np.testing.assert_allclose(q, q_free, rtol=0, atol=1e-8 * np.abs(q_free).max())
+
+
 def test_dynamic_transient_joins_its_cycles(model):
     """The Radau transient (dense output every 6 degrees): as the paper scheme's, and its strain
     tables are the stage strains of each cycle (non-periodic, at the stage angles)."""
