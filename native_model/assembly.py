@@ -410,6 +410,16 @@ def build_structure(mesh: Mesh, constants, actuator_of, sensor_of, n_actuators: 
 DAMPING_MODELS = ("none", "modal", "stiffness")
 
 
+def check_damping(damping: str, ratio: float | None) -> None:
+    """Refuse a damping model that is not one of :data:`DAMPING_MODELS`, or one without its
+    ratio (every model but ``"none"`` needs one): :class:`InputError` naming it. The damping is
+    a setting of each call, never taken from a model's configuration."""
+    if damping not in DAMPING_MODELS:
+        raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
+    if ratio is None and damping != "none":
+        raise InputError(f"the {damping} damping model needs its damping ratio", "ratio")
+
+
 def assemble(model: LinkageModel, crank_angle, omega: float, damping: str,
              ratio: float | None = None) -> System:
     """Assemble eq. (19) at crank angles (rad) for constant crank speed `omega` (rad/s).
@@ -424,10 +434,7 @@ def assemble(model: LinkageModel, crank_angle, omega: float, damping: str,
     ratio : float or None
         Its damping ratio (needed unless `damping` is ``"none"``).
     """
-    if damping not in DAMPING_MODELS:
-        raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
-    if ratio is None and damping != "none":
-        raise InputError(f"the {damping} damping model needs its damping ratio", "ratio")
+    check_damping(damping, ratio)
     st = model.structure
     beta = stiffness_damping_coefficient(model, ratio) if damping == "stiffness" else 0.0
     mo = st.motion(model.fourbar, crank_angle, omega)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from native_model.assembly import (
-    DAMPING_MODELS,
     LinkageModel,
+    check_damping,
     modal_damping_at,
     modal_damping_series,
     stiffness_damping_coefficient,
@@ -34,7 +34,7 @@ from native_model.collocation import (
     stage_state_maps,
     step_maps,
 )
-from native_model.errors import InputError, NumericalError
+from native_model.errors import NumericalError
 
 
 def stage_system_columns(N: int, n_a: int) -> int:
@@ -72,8 +72,7 @@ def _block_weights(h: float) -> np.ndarray:
 
 
 def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: float,
-                  damping: str | None = None, ratio: float | None = None,
-                  work: np.ndarray | None = None) -> tuple:
+                  damping: str, ratio: float | None, work: np.ndarray | None = None) -> tuple:
     """``(Jt, Rt)``: the transposed stage matrices (S, 3N, 3N) and right-hand sides
     (S, ncol, 3N) of the steps whose stage crank angles are `angles` (S, 3), step `h`.
 
@@ -82,16 +81,13 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     omega : float
         Crank speed (rad/s).
     damping, ratio : str, float or None
-        Physical damping model and ratio (:func:`~native_model.assembly.assemble`; None: the
-        configuration's).
+        Physical damping model and ratio (:func:`~native_model.assembly.assemble`: settings of
+        the call; the ratio may be None only without damping).
     work : ndarray or None
         A buffer of at least (S, 3N (3N + ncol)) to build them in (reused from batch to batch:
         fresh memory costs a page fault per page written).
     """
-    damping = model.cfg.model.damping if damping is None else damping
-    ratio = model.cfg.model.damping_ratio if ratio is None else ratio
-    if damping not in DAMPING_MODELS:
-        raise InputError(f"damping: expected none, modal or stiffness, got {damping!r}")
+    check_damping(damping, ratio)
     st = model.structure
     S = angles.shape[0]
     N = model.n_dof
@@ -138,11 +134,12 @@ def stage_systems(model: LinkageModel, angles: np.ndarray, omega: float, h: floa
     return Jt, Rt
 
 
-def model_step_maps(model: LinkageModel, n_steps: int, omega: float, damping: str | None = None,
-                    ratio: float | None = None) -> StepMaps:
+def model_step_maps(model: LinkageModel, n_steps: int, omega: float, damping: str,
+                    ratio: float | None) -> StepMaps:
     """The Radau step maps (:func:`native_model.collocation.radau_maps`, with the stage maps and
-    the stage-input maps) of `n_steps` equal steps over one crank cycle at crank speed `omega`,
-    from the stage systems assembled straight from the model, a batch of steps at a time."""
+    the stage-input maps) of `n_steps` equal steps over one crank cycle at crank speed `omega`
+    and the damping model `damping` of `ratio`, from the stage systems assembled straight from
+    the model, a batch of steps at a time."""
     h = 2 * np.pi / omega / n_steps
     N = model.n_dof
     na = model.structure.actuator.shape[1]

@@ -74,8 +74,8 @@ def pieces_per_subinterval(S: int, m: int, samples_per_cycle: int) -> int | None
 
 
 def subinterval_maps(model: LinkageModel, S: int, m: int, p: int, omega: float,
-                     Fy: np.ndarray | None = None, v2: np.ndarray | None = None,
-                     damping: str | None = None, ratio: float | None = None) -> PieceMaps:
+                     Fy: np.ndarray | None = None, v2: np.ndarray | None = None, *,
+                     damping: str, ratio: float | None) -> PieceMaps:
     """The piece maps of one cycle: `S` gain subintervals of `m` Radau steps, `p` pieces each.
 
     Parameters

@@ -289,7 +289,7 @@ def test_subinterval_maps_are_the_products_of_the_step_maps(paper_cfg, damping):
     rng = np.random.default_rng(6)
     N, na = model.n_dof, len(cfg.actuators)
     Fy, v2 = rng.normal(size=(S, na, 2 * N)) * 20.0, rng.normal(size=(S, na)) * 100.0
-    got = subinterval_maps(model, S, m, p, w, Fy, v2)
+    got = subinterval_maps(model, S, m, p, w, Fy, v2, damping=damping, ratio=cfg.model.damping_ratio)
     sysm, h = _paper_stage_system(model, S * m, w)
     op = radau_maps(*sysm, h)
     cl = closed_loop_maps(op, np.repeat(Fy, m, axis=0), np.repeat(v2, m, axis=0))
@@ -317,7 +317,7 @@ def test_model_step_maps_equal_the_maps_of_the_assembled_matrices(paper_cfg, dam
     model = build_model(cfg)
     w = cfg.operation.crank_speed
     n = 40                                               # two batches of stage systems
-    got = model_step_maps(model, n, w)
+    got = model_step_maps(model, n, w, damping, cfg.model.damping_ratio)
     sysm, h = _paper_stage_system(model, n, w)
     want = radau_maps(*sysm, h)
     for a in ("Phi", "g", "G", "stage", "stage_g", "stage_G", "U"):
@@ -341,7 +341,7 @@ def test_model_step_maps_without_a_modal_damping_series(paper_cfg, monkeypatch):
     model = build_model(paper_cfg)
     w = paper_cfg.operation.crank_speed
     n = 12
-    got = model_step_maps(model, n, w, damping="modal")
+    got = model_step_maps(model, n, w, "modal", paper_cfg.model.damping_ratio)
     sysm, h = _paper_stage_system(model, n, w)
     want = radau_maps(*sysm, h)
     for a in ("Phi", "g", "G", "stage", "U"):
@@ -362,8 +362,8 @@ def test_stage_systems_without_a_workspace_are_those_built_in_one(paper_cfg):
     N, na = model.n_dof, len(paper_cfg.actuators)
     for damping in ("modal", "stiffness"):
         work = np.full((5, 3 * N * (3 * N + stage_system_columns(N, na))), np.nan)
-        fresh = stage_systems(model, angles, w, h, damping, None)
-        given = stage_systems(model, angles, w, h, damping, None, work)
+        fresh = stage_systems(model, angles, w, h, damping, paper_cfg.model.damping_ratio)
+        given = stage_systems(model, angles, w, h, damping, paper_cfg.model.damping_ratio, work)
         for x, y in zip(fresh, given):
             np.testing.assert_array_equal(x, y)
 

@@ -204,3 +204,26 @@ def test_assembly_takes_its_damping_from_the_call_not_the_model(paper_cfg):
         with pytest.raises(InputError) as exc:
             assemble(a, ang, w, damping)
         assert exc.value.parameter == "ratio"
+
+
+def test_stage_systems_take_their_damping_from_the_call_not_the_model(paper_cfg):
+    """The Radau stage systems of models built with damping ratios 0.02 and 0.05 at the ratio of
+    the call are bitwise the same (and differ at the other ratio, for both damping models);
+    without the ratio, or with an unknown damping model, they are refused, naming it."""
+    from native_model.collocation import RADAU_C
+    from native_model.stage_systems import stage_systems
+
+    a = build_model(paper_cfg)
+    b = build_model(with_overrides(paper_cfg, model={"damping_ratio": 0.05}))
+    w = paper_cfg.operation.crank_speed
+    h = 2 * np.pi / w / 360
+    ang = w * h * (np.arange(2)[:, None] + RADAU_C[None, :])
+    for damping in ("modal", "stiffness"):
+        Ja = stage_systems(a, ang, w, h, damping, 0.05)[0]
+        assert np.array_equal(Ja, stage_systems(b, ang, w, h, damping, 0.05)[0])
+        assert np.abs(Ja - stage_systems(b, ang, w, h, damping, 0.02)[0]).max() > 1e-6 * np.abs(Ja).max()
+        with pytest.raises(InputError) as exc:
+            stage_systems(a, ang, w, h, damping, None)
+        assert exc.value.parameter == "ratio"
+    with pytest.raises(InputError, match="expected none, modal or stiffness"):
+        stage_systems(a, ang, w, h, "viscous", 0.02)
