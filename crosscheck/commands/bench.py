@@ -174,7 +174,8 @@ def stage_solve_time(cfg, steps_per_cycle: int, repeats: int) -> float:
     model = build_model(cfg)
     w = cfg.operation.crank_speed
     h = 2 * np.pi / w / steps_per_cycle
-    Jt, Rt = stage_systems(model, w * h * (np.arange(FLOOR_BATCH)[:, None] + RADAU_C[None, :]), w, h)
+    Jt, Rt = stage_systems(model, w * h * (np.arange(FLOOR_BATCH)[:, None] + RADAU_C[None, :]), w, h,
+                           cfg.model.damping, cfg.model.damping_ratio)
     J, R = Jt.copy(), Rt.copy()
     cpu = []
     for _ in range(max(1, repeats)):
