@@ -98,24 +98,31 @@ STEADY_CHANGE = 1e-4
 STEADY_MAX_CYCLES = 200
 
 
+def on_samples(ops: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Outputs (n, k) of the samples `q` (n, N) of a response by an output operator's matrices
+    `ops` (per, k, N) at one cycle's sample angles (``sampled(per)``): the system is periodic in
+    the angle, so sample j is at sample angle ``j mod per`` (a cycle's n = per + 1 samples end
+    where they start)."""
+    return np.einsum("nij,nj->ni", ops[np.arange(q.shape[0]) % ops.shape[0]], q)
+
+
 def saturated_steady_cycle(prop: Propagator, resp: Response, Cmid: np.ndarray,
                            limit: float) -> tuple[np.ndarray, int]:
     """March a saturating closed loop on from the end of `resp` until one cycle repeats the
     previous one (to :data:`STEADY_CHANGE` of its peak); return that cycle's coupler
-    midpoint (at its samples, last = first) and the number of extra cycles.
+    midpoint (at its samples, last = first) and the number of extra cycles. `Cmid`: the
+    coupler-midpoint operator's matrices at one cycle's samples (``sampled(per)``).
 
     Raises
     ------
     NumericalError
         If no periodic cycle is reached within :data:`STEADY_MAX_CYCLES`.
     """
-    per = prop.samples_per_cycle
-    k = np.arange(per + 1) % per
     y = np.concatenate([resp.dq[-1], resp.q[-1]])
     prev = None
     for n in range(1, STEADY_MAX_CYCLES + 1):
         r = march(prop, 1, limit, y0=y)
-        mid = np.einsum("nij,nj->ni", Cmid[k], r.q)
+        mid = on_samples(Cmid, r.q)
         if prev is not None and np.max(np.abs(mid - prev)) <= STEADY_CHANGE * np.max(np.abs(mid)):
             return mid, n
         prev = mid
@@ -164,12 +171,9 @@ def _run_case(model, cfg, prop, on: bool, cycles: int) -> _Run:
 
 def _sampled(model, cfg, prop, resp: Response, ss=None, smid=None) -> _Run:
     """`resp` of `prop` with its coupler midpoint and sensor voltages."""
-    per = prop.samples_per_cycle
-    Cmid, Ds = model.outputs.coupler_midpoint.sampled(per), model.outputs.sensor_voltages.sampled(per)
-    k = np.arange(resp.q.shape[0]) % per            # the system is periodic in the angle
-    mid = np.einsum("nij,nj->ni", Cmid[k], resp.q)
-    vs = np.einsum("nij,nj->ni", Ds[k], resp.q)
-    return _Run(prop, resp, mid, vs, ss, smid)
+    per, out = prop.samples_per_cycle, model.outputs
+    return _Run(prop, resp, on_samples(out.coupler_midpoint.sampled(per), resp.q),
+                on_samples(out.sensor_voltages.sampled(per), resp.q), ss, smid)
 
 
 def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict]:
@@ -186,7 +190,7 @@ def _dynamic_run(model, cfg, cycles: int, S: int, path: str) -> tuple[_Run, dict
         raise NumericalError(f"the dynamic geometric-stiffness iteration at {S} subintervals per cycle "
                              f"failed: {exc}") from None
     per = tr.propagators.samples_per_cycle
-    smid = np.einsum("nij,nj->ni", model.outputs.coupler_midpoint.sampled(per)[np.arange(per + 1) % per], st.result.response.q)
+    smid = on_samples(model.outputs.coupler_midpoint.sampled(per), st.result.response.q)
     record = {"tolerance": FIXED_POINT_TOL, "converged": True,
               "transient_iterations_per_cycle": tr.iterations, "transient_strain_change": tr.change,
               "steady_iterations": st.iterations[0], "steady_strain_change": st.change[0]}
@@ -212,9 +216,7 @@ def _dynamic_case(model, cfg, cycles: int, path: str, subintervals: int | None, 
 def _with_steady(model, cfg, run: _Run) -> _Run:
     """`run` with its (unsaturated) periodic steady state and that cycle's coupler midpoint."""
     ss = steady_state(run.prop)
-    per = run.prop.samples_per_cycle
-    Cmid = model.outputs.coupler_midpoint.sampled(per)
-    smid = np.einsum("nij,nj->ni", Cmid[np.arange(per + 1) % per], ss.response.q)
+    smid = on_samples(model.outputs.coupler_midpoint.sampled(run.prop.samples_per_cycle), ss.response.q)
     return replace(run, ss=ss, smid=smid)
 
 
