@@ -117,8 +117,3 @@ class OutputOperators:
         return cls(PointDisplacement(mesh, fourbar, "coupler", 0.5 * coupler_length),
                    SensorVoltages(structure, fourbar))
 
-
-def point_displacement(model, q: np.ndarray, link: str, s: float, crank_angle) -> np.ndarray:
-    """Elastic displacement (X, Y) (n, 2) of the point at station `s` of `link` of `model` for the
-    displacements `q` (n, N) or (N,) at the n crank angles (:class:`PointDisplacement`)."""
-    return PointDisplacement(model.mesh, model.fourbar, link, s).displacement(q, crank_angle)

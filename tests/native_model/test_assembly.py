@@ -8,7 +8,7 @@ from native_model.assembly import assemble, build_model, rotation
 from native_model.element import Segment, element_constants, local_matrices
 from native_model.lincomb import Pattern, RotatedBlock, matrix_block_columns, matrix_lincomb
 from native_model.mesh import build_mesh
-from native_model.output_operators import point_displacement
+from native_model.output_operators import PointDisplacement
 from native_model.parameters import beam_section, patch_section
 
 # Aluminium strip 1 m long (values only set the scale; the analytic ratios are exact)
@@ -143,7 +143,7 @@ def test_coupler_midpoint_interpolation_at_a_node(paper_cfg):
     """On the paper mesh the coupler midpoint is node coupler.n2: interpolation returns q there."""
     model = build_model(paper_cfg)
     q = np.random.default_rng(1).normal(size=model.n_dof)
-    d = point_displacement(model, q, "coupler", 0.5 * paper_cfg.links.coupler.length, [0.3])[0]
+    d = PointDisplacement(model.mesh, model.fourbar, "coupler", 0.5 * paper_cfg.links.coupler.length).displacement(q, [0.3])[0]
     assert np.allclose(d, [q[model.mesh.dof("coupler.n2.X")], q[model.mesh.dof("coupler.n2.Y")]])
 
 
@@ -175,7 +175,7 @@ def test_point_displacement_reproduces_a_cubic_field_between_nodes(paper_cfg):
     L = paper_cfg.links.coupler.length
     for s in L * np.array([0.07, 0.31, 0.5, 0.62, 0.93]):
         want = [c * U(s) - sn * V(s), sn * U(s) + c * V(s)]
-        got = point_displacement(model, q, "coupler", s, [th1])[0]
+        got = PointDisplacement(model.mesh, model.fourbar, "coupler", s).displacement(q, [th1])[0]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-17)
 
 
