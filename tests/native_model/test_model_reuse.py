@@ -221,7 +221,8 @@ def test_stage_systems_take_their_damping_from_the_call_not_the_model(paper_cfg)
     for damping in ("modal", "stiffness"):
         Ja = stage_systems(a, ang, w, h, damping, 0.05)[0]
         assert np.array_equal(Ja, stage_systems(b, ang, w, h, damping, 0.05)[0])
-        assert np.abs(Ja - stage_systems(b, ang, w, h, damping, 0.02)[0]).max() > 1e-6 * np.abs(Ja).max()
+        # the damping's share of J at this step: 2.5e-3 of its largest entry (modal), 0.32 (stiffness)
+        assert np.abs(Ja - stage_systems(b, ang, w, h, damping, 0.02)[0]).max() > 1e-3 * np.abs(Ja).max()
         with pytest.raises(InputError) as exc:
             stage_systems(a, ang, w, h, damping, None)
         assert exc.value.parameter == "ratio"
